@@ -1,0 +1,1 @@
+"""Thin edges to outside libraries: FCL, OMPL, URDF/mesh import (later Zenoh, Rerun, filterpy)."""

@@ -1,0 +1,36 @@
+"""Composition root: wires the adapters (FCL, OMPL, trimesh, URDF) into the core. The one place
+that knows which implementation backs each contract."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from adapters.fcl_world import CollisionWorld
+from adapters.meshes import load_mesh
+from metaplanner.arms import ArmRegistry
+from metaplanner.scenario import Scenario, load_scenario
+from metaplanner.scene import Scene
+
+
+def _urdf_loader(path):  # imported lazily: yourdfpy is only needed for URDF robots
+    from adapters.urdf_import import load_urdf
+
+    return load_urdf(path, mesh_loader=load_mesh)
+
+
+def scenario(name_or_path: str) -> Scenario:
+    return load_scenario(name_or_path, mesh_loader=load_mesh, urdf_loader=_urdf_loader)
+
+
+def world_for(sc: Scenario, scene: Scene | None = None) -> CollisionWorld:
+    return CollisionWorld(sc.robot, scene if scene is not None else sc.scene())
+
+
+@lru_cache(maxsize=1)
+def registry() -> ArmRegistry:
+    """Every arm: the paper's native RRT and PRM arms first, then OMPL's planners."""
+    from adapters.ompl_arms import ompl_arm_specs
+    from metaplanner.roadmap import roadmap_arm_specs
+    from metaplanner.rrt import rrt_arm_specs
+
+    return ArmRegistry([*rrt_arm_specs(), *roadmap_arm_specs(), *ompl_arm_specs()])
