@@ -180,7 +180,9 @@ class CollisionWorld:
         m = len(self._ids)
         if m == 0 or g == 0:
             return np.zeros((n, g), dtype=bool)
-        centres = np.einsum("ngij,gj->ngi", t[:, self._gpart, :3, :], self._gcentre).reshape(-1, 3)
+        tg = t[:, self._gpart]
+        centres = (tg[:, :, :3, :3] @ self._gcentre[:, :3, None])[..., 0] + tg[:, :, :3, 3]
+        centres = centres.reshape(-1, 3)
         reach = np.tile(self._gradius, n)
         if m <= _BRUTE_MAX:
             d = np.linalg.norm(centres[:, None, :] - self._ocentre[None, :, :], axis=2)
@@ -226,7 +228,7 @@ class CollisionWorld:
         return False
 
     def _state_ok(self, poses: np.ndarray, near: np.ndarray) -> bool:
-        for gi in np.flatnonzero(near):
+        for gi in near:
             if self._hits_obstacles(poses[gi], gi):
                 return False
         return not (self.self_collision and self._self_pairs and self._self_hit(poses))
@@ -240,10 +242,12 @@ class CollisionWorld:
         t = self.robot.fk(q)
         poses = t[:, self._gpart] @ self._glocal
         near = self._near(t)
+        any_near = near.any(axis=1)
+        check_self = self.self_collision and bool(self._self_pairs)
         ok = np.zeros(n, dtype=bool)
         for i in range(n) if order is None else order:
             self.state_checks += 1
-            if self._state_ok(poses[i], near[i]):
+            if (not any_near[i] and not check_self) or self._state_ok(poses[i], np.flatnonzero(near[i])):
                 ok[i] = True
             elif stop_at_first:
                 break

@@ -48,9 +48,11 @@ class Metric:
     lower: np.ndarray
     upper: np.ndarray
     min_cost: float = field(init=False)
+    any_wrap: bool = field(init=False)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "min_cost", float(np.sum(self.weights * self.resolutions)))
+        object.__setattr__(self, "any_wrap", bool(np.any(self.wraps)))
 
     @staticmethod
     def of(robot: Robot) -> Metric:
@@ -62,8 +64,8 @@ class Metric:
 
     def diff(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """b - a, the short way round for wrapping joints. Broadcasts."""
-        d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
-        if self.wraps.any():
+        d = np.subtract(b, a, dtype=float)
+        if self.any_wrap:
             d = np.where(self.wraps, (d + math.pi) % (2 * math.pi) - math.pi, d)
         return d
 
@@ -75,7 +77,7 @@ class Metric:
         return np.abs(self.diff(many, b)) @ self.weights
 
     def wrap(self, q: np.ndarray) -> np.ndarray:
-        if not self.wraps.any():
+        if not self.any_wrap:
             return q
         return np.where(self.wraps, (q + math.pi) % (2 * math.pi) - math.pi, q)
 
@@ -97,13 +99,13 @@ class Metric:
     def interpolate(self, a: np.ndarray, b: np.ndarray, fractions: np.ndarray) -> np.ndarray:
         """States at the given fractions (0..1) of the straight motion a -> b, (len, dof)."""
         d = self.diff(a, b)
-        return self.wrap(np.asarray(a, dtype=float) + np.outer(fractions, d))
+        return self.wrap(a + fractions[:, None] * d)
 
     def check_fractions(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """Fractions of a -> b whose states SamPP's rule checks: every `stride`-th fine step
         (stride = steps whose cost stays below the minimum cost are skipped) and the end."""
         d = np.abs(self.diff(a, b))
-        n = max(1, math.ceil(float(np.max(d / self.resolutions)) - 1e-9))
+        n = max(1, math.ceil(float((d / self.resolutions).max()) - 1e-9))
         step_cost = float(d @ self.weights) / n
         stride = 1 if step_cost >= self.min_cost else max(1, math.ceil(self.min_cost / step_cost - 1e-9))
         idx = np.arange(stride, n, stride)

@@ -40,6 +40,7 @@ class JointType(StrEnum):
 
 
 BASE_AXES = ("x", "y", "z")
+_EYE4 = np.eye(4)
 
 
 @dataclass(frozen=True)
@@ -266,12 +267,14 @@ class Robot:
         """Batched forward kinematics: (N, dof) or (dof,) -> (N, parts, 4, 4) world frames."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         n = q.shape[0]
-        base = np.tile(np.eye(4), (n, 1, 1))
+        base = None
         for k, b in enumerate(self.base):
             make = _rot_axis if b.type.rotational else _trans_axis
-            base = base @ make(b.axis, q[:, k])
+            m = make(b.axis, q[:, k])
+            base = m if base is None else base @ m
         v = self.joint_values(q)
-        j = np.tile(np.eye(4), (n, len(self.parts), 1, 1))
+        j = np.empty((n, len(self.parts), 4, 4))
+        j[:] = _EYE4
         r = self._rot_parts
         if len(r):
             c, s = np.cos(v[:, r]), np.sin(v[:, r])
@@ -281,10 +284,12 @@ class Robot:
             j[:, r, 1, 0] = s
         if len(self._trans_parts):
             j[:, self._trans_parts, 2, 3] = v[:, self._trans_parts]
-        jk = j @ self._consts  # (N, P, 4, 4): joint motion, then the part's constant DH
-        out = np.empty_like(jk)
+        out = np.matmul(j, self._consts)  # joint motion, then the part's constant DH
         for i, pi in enumerate(self._parent_index):
-            out[:, i] = (base if pi < 0 else out[:, pi]) @ jk[:, i]
+            if pi >= 0:
+                np.matmul(out[:, pi], out[:, i], out=out[:, i])
+            elif base is not None:
+                np.matmul(base, out[:, i], out=out[:, i])
         return out
 
     def adjacent_pairs(self) -> set[tuple[int, int]]:

@@ -1,0 +1,158 @@
+"""The `metaplanner` command line. Each subcommand is a function `cmd_<name>(args) -> int`;
+argv parsing stays here, the work happens in the modules it calls."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from collections.abc import Callable
+from typing import Any
+
+from metaplanner.errors import MetaplannerError
+from metaplanner.params import parse_param_value
+
+log = logging.getLogger("metaplanner")
+
+
+def _param_overrides(items: list[str] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        name, sep, value = item.partition("=")
+        if not sep or not name:
+            raise MetaplannerError(f"--param expects name=value, got {item!r}")
+        out[name.strip()] = parse_param_value(value)
+    return out
+
+
+def cmd_solve(args: argparse.Namespace) -> int:
+    from metaplanner import app
+    from metaplanner.solving import solve
+
+    sc = app.scenario(args.scenario)
+    world = app.world_for(sc)
+    spec = app.registry().get(args.planner)
+    r = solve(
+        world,
+        spec,
+        sc.start,
+        sc.goal,
+        params=_param_overrides(args.param),
+        seed=args.seed,
+        budget_ms=args.budget_ms,
+    )
+    if args.json:
+        print(json.dumps({"scenario": sc.name, **r.to_dict(with_path=True)}))
+    else:
+        stages = ""
+        if r.build_time_ms is not None:
+            stages = f" (processing {r.build_time_ms:.2f} ms, query {r.query_time_ms or 0.0:.2f} ms)"
+        print(f"scenario     {sc.name} ({sc.robot.dof} DOF, {len(sc.obstacles)} obstacles)")
+        print(f"arm          {r.arm}  seed {r.seed}")
+        print(f"status       {r.status.value}{'  ' + r.message if r.message else ''}")
+        print(f"time         {r.solve_time_ms:.2f} ms planning{stages}, {r.total_time_ms:.2f} ms total")
+        print(f"checks       {r.state_checks} states, {r.motion_checks} motions")
+        if r.solved:
+            print(
+                f"path         {len(r.path)} waypoints, length {r.path_length_norm:.1f} steps "
+                f"(weighted L1 {r.path_length_wl1:.4f}; before shortcutting {r.raw_path_length_norm:.1f} steps)"
+            )
+    return 0 if r.solved else 1
+
+
+def cmd_arms(args: argparse.Namespace) -> int:
+    from metaplanner import app
+
+    specs = app.registry().specs()
+    if args.json:
+        print(json.dumps([s.describe() for s in specs], indent=2))
+        return 0
+    for s in specs:
+        flags = ", ".join(f for f, on in (("multi-query", s.multi_query), ("seeded", s.deterministic)) if on)
+        print(f"{s.name}  [{s.family}{'; ' + flags if flags else ''}]  {s.summary}")
+        for p in s.defaults.describe():
+            lo, hi = p["range"]
+            unit = f" {p['unit']}" if p["unit"] else ""
+            print(f"    {p['name']} = {p['default']!r}{unit}  range [{lo}, {hi}]  {p['doc']}")
+    return 0
+
+
+def cmd_scenarios(args: argparse.Namespace) -> int:
+    from metaplanner import app
+    from metaplanner.scenario import builtin_names
+
+    rows = []
+    for name in builtin_names():
+        sc = app.scenario(name)
+        rows.append(
+            {
+                "name": sc.name,
+                "dof": sc.robot.dof,
+                "parts": len(sc.robot.parts),
+                "obstacles": len(sc.obstacles),
+                "tags": list(sc.tags),
+                "description": sc.description,
+            }
+        )
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    width = max(len(r["name"]) for r in rows)
+    print(f"{'scenario':<{width}}  dof  parts  obstacles  description")
+    for r in rows:
+        print(f"{r['name']:<{width}}  {r['dof']:>3}  {r['parts']:>5}  {r['obstacles']:>9}  {r['description']}")
+    return 0
+
+
+def _add_solve(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("solve", help="one in-process solve of a scenario with one arm")
+    p.add_argument("scenario", help="a scenario file or the name of a built-in scenario")
+    p.add_argument("--planner", required=True, help="arm name (see `metaplanner arms`)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--budget-ms", type=float, default=5000.0)
+    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="override an arm parameter")
+    p.add_argument("--json", action="store_true", help="print the result (with the path) as JSON")
+    p.set_defaults(func=cmd_solve)
+
+
+def _add_arms(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("arms", help="list arms with their parameters, defaults and ranges")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_arms)
+
+
+def _add_scenarios(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("scenarios", help="list built-in scenarios with DOF, part and obstacle counts")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_scenarios)
+
+
+#: Subcommand registrars, in help order. Later modules add theirs here.
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_solve, _add_arms, _add_scenarios]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="metaplanner", description=__doc__)
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add in SUBCOMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args))
+    except MetaplannerError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

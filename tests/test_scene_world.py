@@ -1,0 +1,76 @@
+import numpy as np
+import pytest
+
+from adapters.fcl_world import CollisionWorld
+from metaplanner.geometry import Pose, Shape
+from metaplanner.scene import Mutation, MutationOp, Obstacle, Scene, SceneError
+from tests.conftest import independent_collisions
+
+
+def sphere(r: float) -> Shape:
+    return Shape("sphere", radius=r)
+
+
+def test_mutations_bump_the_version_and_apply_atomically():
+    s = Scene([Obstacle("a", sphere(0.1), Pose((1.0, 0.0, 0.0)))])
+    assert s.version == 0
+    s.apply(Mutation(MutationOp.MOVE, "a", pose=Pose((2.0, 0.0, 0.0))))
+    assert s.version == 1 and s.get("a").pose.position == (2.0, 0.0, 0.0)
+    with pytest.raises(SceneError):
+        s.apply([Mutation(MutationOp.UPSERT, "b", sphere(0.2), Pose()), Mutation(MutationOp.REMOVE, "zz")])
+    assert "b" not in s and s.version == 1  # nothing of the failed batch applied
+    s.apply([Mutation(MutationOp.UPSERT, "b", sphere(0.2), Pose()), Mutation(MutationOp.REMOVE, "a")])
+    assert s.version == 3 and [o.id for o in s.obstacles()] == ["b"]
+    s.apply(Mutation(MutationOp.CLEAR))
+    assert len(s) == 0 and s.version == 4
+
+
+def test_world_follows_scene_mutations_in_place(planar):
+    scene = planar.scene()
+    w = CollisionWorld(planar.robot, scene)
+    q = np.array([0.0, 0.0])  # arm along +x, tip at x = 1.8
+    assert w.is_valid(q)
+    scene.apply(Mutation(MutationOp.UPSERT, "block", sphere(0.1), Pose((1.5, 0.0, 0.0))))
+    assert not w.is_valid(q)
+    assert w.colliding_obstacles(q) == ["block"]
+    obj_before = w._objs["block"]
+    scene.apply(Mutation(MutationOp.MOVE, "block", pose=Pose((1.5, 0.5, 0.0))))
+    assert w._objs["block"] is obj_before  # moved in place, not rebuilt
+    assert w.is_valid(q)
+    scene.apply(Mutation(MutationOp.MOVE, "block", pose=Pose((0.5, 0.0, 0.0))))
+    assert not w.is_valid(q)
+    scene.apply(Mutation(MutationOp.REMOVE, "block"))
+    assert w.is_valid(q)
+
+
+@pytest.mark.parametrize("count", [10, 60])  # both branches: brute force and KD-tree
+def test_bounding_sphere_pass_agrees_with_plain_fcl(planar, count):
+    """The batched pre-filter must never hide a collision: compare with pairwise FCL."""
+    scene = planar.scene()
+    rng = np.random.default_rng(3)
+    for k in range(count):
+        scene.apply(Mutation(MutationOp.UPSERT, f"x{k}", sphere(float(rng.uniform(0.02, 0.08))), Pose(tuple(rng.uniform(-2.5, 2.5, 3) * [1, 1, 0.02]))))
+    w = CollisionWorld(planar.robot, scene)
+    q = rng.uniform(planar.robot.lower, planar.robot.upper, (300, 2))
+    ok = w.validity(q, stop_at_first=False)
+    truth = np.array([not independent_collisions(planar.robot, scene, qi[None, :]) for qi in q])
+    assert (ok == truth).all()
+    assert 0.05 < ok.mean() < 0.95  # the sample really has both kinds
+
+
+def test_motion_check_finds_an_obstacle_between_valid_ends(planar):
+    scene = planar.scene()
+    w = CollisionWorld(planar.robot, scene)
+    a, b = np.array([-0.5, 0.0]), np.array([0.5, 0.0])
+    assert w.check_motion(a, b)
+    scene.apply(Mutation(MutationOp.UPSERT, "mid", sphere(0.1), Pose((1.8, 0.0, 0.0))))
+    assert w.is_valid(a) and w.is_valid(b)
+    assert not w.check_motion(a, b)
+    assert w.motion_checks == 2
+
+
+def test_counters_count(planar):
+    w = CollisionWorld(planar.robot, planar.scene())
+    w.reset_counters()
+    w.validity(np.zeros((5, 2)), stop_at_first=False)
+    assert w.state_checks == 5
