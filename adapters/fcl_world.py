@@ -103,6 +103,7 @@ class CollisionWorld:
         self._ocentre = np.zeros((0, 3))
         self._oradius = np.zeros(0)
         self._kdtree = None
+        self._reach2: np.ndarray | None = None
         self._request = fcl.CollisionRequest()
         for o in scene.obstacles():
             self._insert(o)
@@ -128,7 +129,7 @@ class CollisionWorld:
         self._ids.append(o.id)
         self._ocentre = np.vstack([self._ocentre, c])
         self._oradius = np.append(self._oradius, r)
-        self._kdtree = None
+        self._kdtree = self._reach2 = None
 
     def _delete(self, oid: str) -> None:
         obj = self._objs.pop(oid)
@@ -144,7 +145,7 @@ class CollisionWorld:
         self._ids.pop()
         self._ocentre = self._ocentre[:last]
         self._oradius = self._oradius[:last]
-        self._kdtree = None
+        self._kdtree = self._reach2 = None
 
     def _on_mutation(self, m: Mutation, old: Obstacle | None, new: Obstacle | None) -> None:
         if new is None:
@@ -161,7 +162,7 @@ class CollisionWorld:
             c, r = self._bound(new)
             self._ocentre[self._row[m.id]] = c
             self._oradius[self._row[m.id]] = r
-            self._kdtree = None
+            self._kdtree = self._reach2 = None
 
     # -- checks ----------------------------------------------------------------------------
     def reset_counters(self) -> None:
@@ -182,23 +183,24 @@ class CollisionWorld:
             return np.zeros((n, g), dtype=bool)
         tg = t[:, self._gpart]
         centres = (tg[:, :, :3, :3] @ self._gcentre[:, :3, None])[..., 0] + tg[:, :, :3, 3]
-        centres = centres.reshape(-1, 3)
-        reach = np.tile(self._gradius, n)
         if m <= _BRUTE_MAX:
-            d = np.linalg.norm(centres[:, None, :] - self._ocentre[None, :, :], axis=2)
-            near = np.any(d - self._oradius[None, :] < reach[:, None] + 1e-9, axis=1)
-        else:
-            if self._kdtree is None:
-                from scipy.spatial import cKDTree
+            if self._reach2 is None:
+                self._reach2 = (self._gradius[:, None] + self._oradius[None, :] + 1e-9) ** 2
+            diff = centres[:, :, None, :] - self._ocentre[None, None, :, :]
+            d2 = np.einsum("ngmk,ngmk->ngm", diff, diff)
+            return (d2 < self._reach2).any(axis=2)
+        if self._kdtree is None:
+            from scipy.spatial import cKDTree
 
-                self._kdtree = cKDTree(self._ocentre)
-            k = min(_NEAREST, m)
-            d, idx = self._kdtree.query(centres, k=k)
-            d = d.reshape(-1, k)
-            idx = idx.reshape(-1, k)
-            near = np.any(d - self._oradius[idx] < reach[:, None] + 1e-9, axis=1)
-            if k < m:  # obstacles beyond the k nearest may still be large enough to reach
-                near |= d[:, -1] - self._oradius.max() < reach + 1e-9
+            self._kdtree = cKDTree(self._ocentre)
+        k = min(_NEAREST, m)
+        d, idx = self._kdtree.query(centres.reshape(-1, 3), k=k)
+        d = d.reshape(-1, k)
+        idx = idx.reshape(-1, k)
+        reach = np.tile(self._gradius, n)
+        near = np.any(d - self._oradius[idx] < reach[:, None] + 1e-9, axis=1)
+        if k < m:  # obstacles beyond the k nearest may still be large enough to reach
+            near |= d[:, -1] - self._oradius.max() < reach + 1e-9
         return near.reshape(n, g)
 
     def _hits_obstacles(self, pose: np.ndarray, gi: int) -> bool:

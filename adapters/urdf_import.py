@@ -10,20 +10,21 @@ of parts whose world frames are exact:
 2. the *moving part*, named after the joint: ROT / ROT_CSTR / TRANS_CSTR / *_DPT about its z;
    its DH constants are the first DH factor of R_a^T;
 3. the child link's RIGID part, named after the link, with the second factor of R_a^T. When
-   R_a^T is a single DH factor (axis along x, y or z) it is left out and the moving part
-   itself carries the link frame.
+   R_a^T is a single DH factor (any axis without an x component, e.g. y or z) it is left out
+   and the moving part itself carries the link frame.
 
-A fixed joint is only origin parts, the last one carrying the child link's frame. The root
-link is a RIGID identity part. Collision geometry sits on the part carrying its link's frame,
+A fixed joint is at most one origin part and the child link's part. The root link is a RIGID
+identity part. Collision geometry sits on the part carrying its link's frame,
 at the URDF collision origin. `import_urdf` also returns which part carries each link frame.
 
 Mapping: revolute -> ROT_CSTR (bounds from <limit>, required), continuous -> ROT
 ([-pi, pi], wrapping), prismatic -> TRANS_CSTR (bounds from <limit>, required), fixed -> RIGID,
 <mimic> -> ROT_DPT / TRANS_DPT with a two-row table value = multiplier * ref + offset over the
-reference joint's range (a mimic of a mimic is composed). floating and planar joints are not
-supported. URDF has no weights or resolutions: every joint gets weight `DEFAULT_WEIGHT` and
+reference joint's range (a mimic of a mimic is composed; the mimic joint's own <limit> is
+not used). floating and planar joints are not supported. URDF has no weights or resolutions: every joint gets weight `DEFAULT_WEIGHT` and
 resolution `ROT_RESOLUTION` [rad] or `TRANS_RESOLUTION` [m]. Joint names are the URDF joint
-names. Capsules: yourdfpy does not parse <capsule>, so such files are rejected.
+names; they follow the URDF's order of movable joints for chains, but Robot.build orders parts
+level by level, so in a branched tree they may not (a warning is logged). Capsules: yourdfpy does not parse <capsule>, so such files are rejected.
 
 Every problem with the file is a ModelError naming the file, the element (as an XPath such as
 ``joint[@name='elbow']/limit``) and what is wrong.
@@ -60,7 +61,11 @@ TRANS_RESOLUTION = 0.005
 #: DH numbers and angles smaller than this are snapped to 0 (so identities drop out).
 _SNAP = 1e-12
 
-_MOVING = {"revolute": JointType.ROT_CSTR, "continuous": JointType.ROT, "prismatic": JointType.TRANS_CSTR}
+_MOVING = {
+    "revolute": JointType.ROT_CSTR,
+    "continuous": JointType.ROT,
+    "prismatic": JointType.TRANS_CSTR,
+}
 _SUPPORTED = (*_MOVING, "fixed")
 
 DH = tuple[float, float, float, float]  # (a, d, alpha, theta)
@@ -180,7 +185,9 @@ def _read(path: Path) -> yourdfpy.URDF:
             load_collision_meshes=False,
         )
     except Exception as e:  # yourdfpy reports malformed elements as assorted exceptions
-        raise ModelError(src, "(file)", f"yourdfpy cannot read it: {type(e).__name__}: {e}") from None
+        raise ModelError(
+            src, "(file)", f"yourdfpy cannot read it: {type(e).__name__}: {e}"
+        ) from None
 
 
 def _bounds(src: str, j: Any) -> tuple[float, float]:
@@ -190,7 +197,9 @@ def _bounds(src: str, j: Any) -> tuple[float, float]:
     key = f"{_jkey(j.name)}/limit"
     lim = j.limit
     if lim is None or lim.lower is None or lim.upper is None:
-        raise ModelError(src, key, f"a {j.type} joint needs <limit lower=... upper=...> (sampling needs bounds)")
+        raise ModelError(
+            src, key, f"a {j.type} joint needs <limit lower=... upper=...> (sampling needs bounds)"
+        )
     lo, hi = (float(v) for v in _finite(src, key, [lim.lower, lim.upper]))
     if lo >= hi:
         raise ModelError(src, key, f"lower ({lo}) must be below upper ({hi})")
@@ -206,9 +215,13 @@ def _mimic_of(src: str, joints: dict[str, Any], j: Any) -> tuple[Any, float, flo
         key = f"{_jkey(cur.name)}/mimic"
         ref = joints.get(cur.mimic.joint)
         if ref is None:
-            raise ModelError(src, key, f"mimics unknown joint {cur.mimic.joint!r}; joints: {', '.join(joints)}")
+            raise ModelError(
+                src, key, f"mimics unknown joint {cur.mimic.joint!r}; joints: {', '.join(joints)}"
+            )
         if ref.type not in _MOVING:
-            raise ModelError(src, key, f"mimics joint {ref.name!r} of type {ref.type}, which does not move")
+            raise ModelError(
+                src, key, f"mimics joint {ref.name!r} of type {ref.type}, which does not move"
+            )
         if ref.name in seen:
             raise ModelError(src, key, f"mimic joints form a cycle through {ref.name!r}")
         seen.add(ref.name)
@@ -236,10 +249,14 @@ def _geometry(
             if g.box is not None:
                 size = _finite(src, f"{key}/geometry/box", g.box.size)
                 if size.shape != (3,):
-                    raise ModelError(src, f"{key}/geometry/box", f"size needs 3 numbers, got {size.tolist()}")
+                    raise ModelError(
+                        src, f"{key}/geometry/box", f"size needs 3 numbers, got {size.tolist()}"
+                    )
                 shape = Shape("box", size=tuple(float(v) for v in size))  # type: ignore[arg-type]
             elif g.cylinder is not None:
-                shape = Shape("cylinder", radius=float(g.cylinder.radius), length=float(g.cylinder.length))
+                shape = Shape(
+                    "cylinder", radius=float(g.cylinder.radius), length=float(g.cylinder.length)
+                )
             elif g.sphere is not None:
                 shape = Shape("sphere", radius=float(g.sphere.radius))
             elif g.mesh is not None:
@@ -257,9 +274,10 @@ def _mesh(src: str, key: str, mesh: Any, base_dir: Path, mesh_loader: MeshLoader
         raise ModelError(src, key, "meshes cannot be loaded here (no mesh loader)")
     if not mesh.filename:
         raise ModelError(src, key, "a mesh needs a filename")
-    s = mesh.scale
-    scale = (1.0, 1.0, 1.0) if s is None else tuple(float(v) for v in np.broadcast_to(np.asarray(s, float), (3,)))
-    _finite(src, f"{key}/@scale", scale)
+    s = _finite(src, f"{key}/@scale", 1.0 if mesh.scale is None else mesh.scale).reshape(-1)
+    if len(s) not in (1, 3):
+        raise ModelError(src, f"{key}/@scale", f"needs 1 or 3 numbers, got {s.tolist()}")
+    scale = tuple(float(v) for v in np.broadcast_to(s, (3,)))
     found = Path(yourdfpy.filename_handler_magic(mesh.filename, dir=str(base_dir)))
     path = (found if found.is_absolute() else base_dir / found).resolve()
     try:
@@ -283,37 +301,54 @@ def import_urdf(path: Path, mesh_loader: MeshLoader | None = None) -> UrdfImport
         key = _jkey(j.name)
         if j.type not in _SUPPORTED:
             raise ModelError(
-                src, f"{key}/@type", f"unsupported joint type {j.type!r}; supported: {', '.join(_SUPPORTED)}"
+                src,
+                f"{key}/@type",
+                f"unsupported joint type {j.type!r}; supported: {', '.join(_SUPPORTED)}",
             )
         for end, link in (("parent", j.parent), ("child", j.child)):
             if link not in links:
                 raise ModelError(src, f"{key}/{end}", f"link {link!r} is not defined")
         if j.child in parent_joint:
-            raise ModelError(src, f"{key}/child", f"link {j.child!r} is already the child of {parent_joint[j.child]!r}")
+            raise ModelError(
+                src,
+                f"{key}/child",
+                f"link {j.child!r} is already the child of {parent_joint[j.child]!r}",
+            )
         parent_joint[j.child] = j.name
     roots = [n for n in links if n not in parent_joint]
     if len(roots) != 1:
-        raise ModelError(src, "link", f"expected one root link, found {len(roots)}: {', '.join(roots) or 'none'}")
+        raise ModelError(
+            src, "link", f"expected one root link, found {len(roots)}: {', '.join(roots) or 'none'}"
+        )
 
     parts: list[Part] = []
     link_part: dict[str, int] = {}
     moving_part: dict[str, int] = {}
     mimics: list[tuple[int, str]] = []  # (index in parts, joint name)
 
-    def add(name: str, parent: int | None, dh: DH, jt: JointType = JointType.RIGID, **kw: Any) -> int:
+    def add(
+        name: str, parent: int | None, dh: DH, jt: JointType = JointType.RIGID, **kw: Any
+    ) -> int:
         a, d, alpha, theta = dh
         parts.append(Part(len(parts), name, parent, jt, a=a, d=d, alpha=alpha, theta=theta, **kw))
         return len(parts) - 1
 
     base_dir = path.parent
     root = roots[0]
-    link_part[root] = add(root, None, (0.0, 0.0, 0.0, 0.0), geometry=_geometry(src, links[root], base_dir, mesh_loader))
+    link_part[root] = add(
+        root,
+        None,
+        (0.0, 0.0, 0.0, 0.0),
+        geometry=_geometry(src, links[root], base_dir, mesh_loader),
+    )
     pending = list(model.joints)  # in file order, each once its parent link exists
     while pending:
         j = next((j for j in pending if j.parent in link_part), None)
         if j is None:
             names = ", ".join(j.name for j in pending)
-            raise ModelError(src, "joint", f"joints not connected to the root link {root!r}: {names}")
+            raise ModelError(
+                src, "joint", f"joints not connected to the root link {root!r}: {names}"
+            )
         pending.remove(j)
         key = _jkey(j.name)
         origin = np.eye(4) if j.origin is None else _finite(src, f"{key}/origin", j.origin)
@@ -363,7 +398,10 @@ def import_urdf(path: Path, mesh_loader: MeshLoader | None = None) -> UrdfImport
     urdf_order = tuple(j.name for j in model.joints if j.type in _MOVING and j.mimic is None)
     if robot.joint_names != urdf_order:
         _log.warning(
-            "%s: joint order %s differs from the URDF's %s", robot.name, robot.joint_names, urdf_order
+            "%s: joint order %s differs from the URDF's %s",
+            robot.name,
+            robot.joint_names,
+            urdf_order,
         )
     return UrdfImport(robot, MappingProxyType(link_part))
 
@@ -374,4 +412,12 @@ def load_urdf(path: Path, mesh_loader: MeshLoader | None = None) -> Robot:
     return import_urdf(path, mesh_loader).robot
 
 
-__all__ = ["DEFAULT_WEIGHT", "ROT_RESOLUTION", "TRANS_RESOLUTION", "UrdfImport", "import_urdf", "load_urdf", "rigid_to_dh"]
+__all__ = [
+    "DEFAULT_WEIGHT",
+    "ROT_RESOLUTION",
+    "TRANS_RESOLUTION",
+    "UrdfImport",
+    "import_urdf",
+    "load_urdf",
+    "rigid_to_dh",
+]

@@ -105,6 +105,30 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_bench_checks(args: argparse.Namespace) -> int:
+    from metaplanner.bench_checks import check_costs, print_rows, solve_times
+
+    costs = check_costs(samples=args.samples, seed=args.seed)
+    times = solve_times(seeds=args.runs)
+    if args.json:
+        print(json.dumps({"check_costs": costs, "solve_times": times}, indent=2))
+    else:
+        print("cost of one check (microseconds)")
+        print_rows(costs)
+        print(f"\nsolve times, {args.runs} seeds (ms, post-processing and dense re-check included)")
+        print_rows(times)
+    return 0
+
+
+def _add_bench_checks(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench-checks", help="measure validity / motion check costs and RRT solve times")
+    p.add_argument("--samples", type=int, default=2000)
+    p.add_argument("--runs", type=int, default=20)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_checks)
+
+
 def _add_solve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("solve", help="one in-process solve of a scenario with one arm")
     p.add_argument("scenario", help="a scenario file or the name of a built-in scenario")
@@ -129,7 +153,12 @@ def _add_scenarios(sub: argparse._SubParsersAction) -> None:
 
 
 #: Subcommand registrars, in help order. Later modules add theirs here.
-SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [_add_solve, _add_arms, _add_scenarios]
+SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    _add_solve,
+    _add_arms,
+    _add_scenarios,
+    _add_bench_checks,
+]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -151,15 +151,19 @@ class Robot:
         ordered: list[Part] = []
         placed: set[int] = set()
         pending = list(parts)
-        while pending:
-            ready = [p for p in pending if p.parent is None or p.parent in placed]
-            if not ready:
+        while pending:  # file order among the parts whose parent is placed
+            ready = next((p for p in pending if p.parent is None or p.parent in placed), None)
+            if ready is None:
                 names = ", ".join(p.name for p in pending)
                 raise ValueError(f"the part tree has a cycle among: {names}")
-            for p in ready:
-                ordered.append(p)
-                placed.add(p.id)
-            pending = [p for p in pending if p.id not in placed]
+            ordered.append(ready)
+            placed.add(ready.id)
+            pending.remove(ready)
+        seen_names: set[str] = set()
+        for p in ordered:
+            if p.name in seen_names:
+                raise ValueError(f"part name {p.name!r} is used twice")
+            seen_names.add(p.name)
         names: list[str] = []
         lo: list[float] = []
         hi: list[float] = []
@@ -293,9 +297,19 @@ class Robot:
         return out
 
     def adjacent_pairs(self) -> set[tuple[int, int]]:
-        """Part index pairs (parent, child) that touch by construction: excluded from
-        self-collision checks."""
-        return {(pi, i) for i, pi in enumerate(self._parent_index) if pi >= 0}
+        """Part index pairs that touch by construction, excluded from self-collision checks:
+        each part with geometry and its nearest ancestor with geometry (parts without geometry,
+        such as DH pseudo-joints or URDF origin frames, are skipped over)."""
+        pairs = set()
+        for i, part in enumerate(self.parts):
+            if not part.geometry:
+                continue
+            a = self._parent_index[i]
+            while a >= 0 and not self.parts[a].geometry:
+                a = self._parent_index[a]
+            if a >= 0:
+                pairs.add((a, i))
+        return pairs
 
     def in_bounds(self, q: np.ndarray) -> bool:
         q = np.asarray(q, dtype=float)

@@ -52,7 +52,10 @@ def number(src: str, key: str, value: Any) -> float:
     elif isinstance(value, str) and (m := _PI_FORM.match(value)):
         coef = m.group(1)
         c = 1.0 if coef in ("", "+") else -1.0 if coef == "-" else float(coef)
-        v = c * math.pi / (float(m.group(2)) if m.group(2) else 1.0)
+        div = float(m.group(2)) if m.group(2) else 1.0
+        if div == 0.0:
+            raise ModelError(src, key, f"division by zero in {value!r}")
+        v = c * math.pi / div
     else:
         raise ModelError(src, key, f"expected a number, got {value!r}")
     if not math.isfinite(v):
@@ -146,8 +149,13 @@ def robot_from_dict(
     check_keys(src, "(top level)", data, ROBOT_KEYS)
     name = str(data.get("name", Path(src).stem))
     base: list[BaseJoint] = []
-    for i, b in enumerate(data.get("base", [])):
+    raw_base = data.get("base", [])
+    if not isinstance(raw_base, list):
+        raise ModelError(src, "base", "expected a list of [[base]] tables")
+    for i, b in enumerate(raw_base):
         key = f"base[{i}]"
+        if not isinstance(b, dict):
+            raise ModelError(src, key, "expected a [[base]] table")
         check_keys(src, key, b, BASE_KEYS)
         try:
             jt = JointType(b.get("type", "TRANS_CSTR"))
@@ -173,6 +181,8 @@ def robot_from_dict(
         raise ModelError(src, "parts", "a robot needs at least one [[parts]] entry")
     for i, p in enumerate(raw_parts):
         key = f"parts[{i}]"
+        if not isinstance(p, dict):
+            raise ModelError(src, key, "expected a [[parts]] table")
         check_keys(src, key, p, PART_KEYS)
         if "id" not in p or isinstance(p["id"], bool) or not isinstance(p["id"], int):
             raise ModelError(src, f"{key}.id", "an integer id is required")
@@ -190,9 +200,12 @@ def robot_from_dict(
             raise ModelError(src, f"{key}.parent", "must be the integer id of another part")
         if jt.dependent and "refjoint" not in p:
             raise ModelError(src, key, f"a {jt.value} part needs refjoint and a table")
+        raw_geometry = p.get("geometry", [])
+        if not isinstance(raw_geometry, list):
+            raise ModelError(src, f"{key}.geometry", "expected a list of [[parts.geometry]] tables")
         geometry = tuple(
             parse_shape(src, f"{key}.geometry[{k}]", g, base_dir, mesh_loader)
-            for k, g in enumerate(p.get("geometry", []))
+            for k, g in enumerate(raw_geometry)
         )
         lo = number(src, f"{key}.min", p.get("min", -math.pi))
         hi = number(src, f"{key}.max", p.get("max", math.pi))
@@ -217,8 +230,11 @@ def robot_from_dict(
                 geometry=geometry,
             )
         )
+    self_collision = data.get("self_collision", False)
+    if not isinstance(self_collision, bool):
+        raise ModelError(src, "self_collision", f"expected true or false, got {self_collision!r}")
     try:
-        return Robot.build(name, base, parts, bool(data.get("self_collision", False)))
+        return Robot.build(name, base, parts, self_collision)
     except ValueError as e:
         raise ModelError(src, "parts", str(e)) from None
 
