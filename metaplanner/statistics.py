@@ -1,0 +1,359 @@
+"""Censored time-to-solution statistics per arm and scene context (SamPP section 6).
+
+Every run of an arm in a race is one sample `(duration_ms, censored)`. The winner's time is
+an event; a cancelled loser needed *more* than the time it ran, and a timeout more than the
+budget, so both are right-censored, never dropped and never successes (dropping them keeps
+only the runs that happened to be fast and underestimates every time). Estimates are a
+weighted Kaplan-Meier (Kaplan & Meier 1958) with exponential forgetting, so they follow a
+changing scene; exploration draws come from a Dirichlet-weighted ("Bayesian bootstrap") KM
+with an optimistic prior atom, i.e. a Dirichlet-process posterior (Susarla & Van Ryzin 1976).
+
+Keys: `arm` is the name statistics are kept under (an arm name, or a roadmap query's key, see
+`policies.base.Job.stats_key`); `context` is a caller-chosen string such as
+"scenario@scene-epoch". Nothing here does I/O; `snapshot()` is plain JSON-able data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+__all__ = [
+    "Sample",
+    "StatsConfig",
+    "SurvivalCurve",
+    "TimeToSolutionStats",
+    "kaplan_meier",
+]
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One run of an arm: how long it ran and whether it was right-censored.
+
+    duration_ms: wall time of the run [ms], >= 0. censored: True when the run ended without a
+    path of its own (cancelled loser, timeout, or a failure counted as "not within the
+    deadline"), so its time-to-solution is only known to exceed duration_ms.
+    """
+
+    duration_ms: float
+    censored: bool
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration_ms) and self.duration_ms >= 0.0):
+            raise ValueError(f"duration_ms must be finite and >= 0, got {self.duration_ms!r}")
+
+
+@dataclass(frozen=True)
+class StatsConfig:
+    """Estimator settings.
+
+    forgetting: weight factor per newer sample, in (0, 1]; a sample with k newer ones (counted
+        as `scope` says) weighs forgetting**k. Default 0.99: half-life ~69 samples, i.e.
+        ~35 two-core races; effective sample size at most 100. 1.0 = no forgetting.
+    scope: what counts as a newer sample. "context" (default): any arm's sample in the same
+        context, so an arm that is not run keeps ageing (discounted Thompson sampling, Raj &
+        Kalyani 2017): its point estimate stays (KM is invariant to a common weight factor)
+        but its posterior widens back toward the prior, so a stale arm is re-explored after
+        the scene changed. "arm": only the same (arm, context)'s own samples.
+    max_samples: samples kept per (arm, context); older ones are dropped (at 0.99 the 512th
+        newest weighs 6e-3 at most).
+    prior_ms: time of the optimistic prior's pseudo-event [ms] (default 0: an untried arm is
+        assumed to solve at once, so Thompson sampling tries it first).
+    prior_weight: weight of that pseudo-event in posterior draws (the Dirichlet-process
+        concentration; default 1.0, one pseudo-sample). Point estimates ignore it.
+    """
+
+    forgetting: float = 0.99
+    scope: Literal["context", "arm"] = "context"
+    max_samples: int = 512
+    prior_ms: float = 0.0
+    prior_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.forgetting <= 1.0:
+            raise ValueError(f"forgetting must be in (0, 1], got {self.forgetting!r}")
+        if self.scope not in ("context", "arm"):
+            raise ValueError(f"scope must be 'context' or 'arm', got {self.scope!r}")
+        if self.max_samples < 1:
+            raise ValueError(f"max_samples must be >= 1, got {self.max_samples!r}")
+        if not (math.isfinite(self.prior_ms) and self.prior_ms >= 0.0):
+            raise ValueError(f"prior_ms must be finite and >= 0, got {self.prior_ms!r}")
+        if not (math.isfinite(self.prior_weight) and self.prior_weight > 0.0):
+            raise ValueError(f"prior_weight must be finite and > 0, got {self.prior_weight!r}")
+
+    @classmethod
+    def with_half_life(cls, half_life_samples: float, **kwargs: float | int) -> StatsConfig:
+        """A config whose forgetting halves a sample's weight every `half_life_samples`."""
+        if not half_life_samples > 0:
+            raise ValueError(f"half_life_samples must be > 0, got {half_life_samples!r}")
+        return cls(forgetting=0.5 ** (1.0 / half_life_samples), **kwargs)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True, eq=False)
+class SurvivalCurve:
+    """A right-continuous step survival function S(t) = P(time-to-solution > t).
+
+    times: strictly increasing event times [ms]; values: S just after each time (S = 1 before
+    the first). Beyond the last observation S stays at its last value (KM is undefined there;
+    flat is the cautious choice). Use `at`, `quantile`, `restricted_mean`.
+    """
+
+    times: np.ndarray
+    values: np.ndarray
+
+    def at(self, t_ms: float) -> float:
+        """S(t_ms)."""
+        i = int(np.searchsorted(self.times, t_ms, side="right"))
+        return 1.0 if i == 0 else float(self.values[i - 1])
+
+    def at_many(self, t_ms: np.ndarray) -> np.ndarray:
+        """S at each of t_ms (vectorised `at`)."""
+        i = np.searchsorted(self.times, t_ms, side="right")
+        padded = np.concatenate(([1.0], self.values))
+        return padded[i]
+
+    def quantile(self, p: float) -> float:
+        """Smallest t with P(time <= t) >= p [ms]; inf when the curve never gets there."""
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"p must be in [0, 1], got {p!r}")
+        if p == 0.0:
+            return 0.0
+        hit = np.nonzero(self.values <= 1.0 - p + 1e-12)[0]
+        return float(self.times[hit[0]]) if hit.size else math.inf
+
+    def restricted_mean(self, horizon_ms: float) -> float:
+        """E[min(time, horizon)] = integral of S over [0, horizon] [ms]."""
+        return restricted_mean_of_product([self], horizon_ms)
+
+
+def restricted_mean_of_product(curves: list[SurvivalCurve], horizon_ms: float) -> float:
+    """Integral over [0, horizon_ms] of prod_i S_i(t): the restricted mean of the minimum of
+    independent times, i.e. a race's expected time-to-first-path capped at the deadline [ms]."""
+    if horizon_ms <= 0:
+        return 0.0
+    knots = [np.asarray([0.0])]
+    knots += [c.times[c.times < horizon_ms] for c in curves]
+    grid = np.unique(np.concatenate(knots))
+    widths = np.diff(np.append(grid, horizon_ms))
+    prod = np.ones_like(grid)
+    for c in curves:
+        prod *= c.at_many(grid)
+    return float(np.sum(prod * widths))
+
+
+def kaplan_meier(
+    durations: np.ndarray, censored: np.ndarray, weights: np.ndarray | None = None
+) -> SurvivalCurve:
+    """Weighted Kaplan-Meier estimate (Kaplan & Meier 1958) from right-censored samples.
+
+    At each distinct event time t_j, S is multiplied by 1 - d_j / n_j with d_j the weight of
+    events at t_j and n_j the weight still at risk (time >= t_j; a censored sample at t_j is
+    still at risk there, the usual convention). Zero-weight samples are ignored.
+    """
+    d = np.asarray(durations, dtype=float)
+    c = np.asarray(censored, dtype=bool)
+    w = np.ones_like(d) if weights is None else np.asarray(weights, dtype=float)
+    if not (d.shape == c.shape == w.shape):
+        raise ValueError("durations, censored and weights must have the same length")
+    keep = w > 0
+    d, c, w = d[keep], c[keep], w[keep]
+    if d.size == 0:
+        return SurvivalCurve(np.empty(0), np.empty(0))
+    order = np.argsort(d, kind="stable")
+    d, c, w = d[order], c[order], w[order]
+    uniq, first = np.unique(d, return_index=True)
+    at_risk = w.sum() - np.concatenate(([0.0], np.cumsum(w)))[first]
+    events = np.add.reduceat(np.where(c, 0.0, w), first)
+    has = events > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factors = 1.0 - events[has] / at_risk[has]
+    values = np.cumprod(np.clip(factors, 0.0, 1.0))
+    return SurvivalCurve(uniq[has], values)
+
+
+@dataclass
+class _Series:
+    samples: deque[Sample]
+    clocks: deque[int]  # the scope's clock at each sample's recording
+    total_recorded: int = 0
+    _curve: SurvivalCurve | None = field(default=None, repr=False)
+
+
+class TimeToSolutionStats:
+    """Per (arm, context) censored time-to-solution samples and their estimates.
+
+    Shared by the supervisor (which records) and the policies (which read). Not thread-safe:
+    the supervisor owns it on its one decision thread.
+    """
+
+    #: Times [ms] at which `snapshot` reports S(t).
+    SNAPSHOT_TIMES_MS: tuple[float, ...] = (10.0, 50.0, 100.0, 500.0, 1000.0)
+
+    def __init__(self, config: StatsConfig | None = None) -> None:
+        self.config = config or StatsConfig()
+        self._series: dict[tuple[str, str], _Series] = {}
+        self._context_clock: dict[str, int] = {}
+
+    # -- recording -----------------------------------------------------------------------
+
+    def record(self, arm: str, context: str, duration_ms: float, censored: bool) -> Sample:
+        """Add one run: an event (censored=False) or a right-censored time [ms]."""
+        sample = Sample(float(duration_ms), bool(censored))
+        key = (arm, context)
+        s = self._series.get(key)
+        if s is None:
+            n = self.config.max_samples
+            s = self._series[key] = _Series(deque(maxlen=n), deque(maxlen=n))
+        clock = self._context_clock.get(context, 0) + 1
+        self._context_clock[context] = clock
+        s.samples.append(sample)
+        s.clocks.append(clock if self.config.scope == "context" else s.total_recorded + 1)
+        s.total_recorded += 1
+        s._curve = None
+        return sample
+
+    def clear_context(self, context: str) -> None:
+        """Forget every arm's samples for one context."""
+        for key in [k for k in self._series if k[1] == context]:
+            del self._series[key]
+        self._context_clock.pop(context, None)
+
+    # -- reading -------------------------------------------------------------------------
+
+    def samples(self, arm: str, context: str) -> tuple[Sample, ...]:
+        """The kept samples, oldest first."""
+        s = self._series.get((arm, context))
+        return tuple(s.samples) if s else ()
+
+    def weights(self, arm: str, context: str) -> np.ndarray:
+        """Forgetting weights of the kept samples, oldest first: forgetting ** (number of
+        newer samples in the scope); the newest sample of the scope weighs 1."""
+        s = self._series.get((arm, context))
+        if not s:
+            return np.empty(0)
+        now = self._context_clock[context] if self.config.scope == "context" else s.total_recorded
+        age = now - np.fromiter(s.clocks, dtype=float, count=len(s.clocks))
+        return self.config.forgetting**age
+
+    def counts(self, arm: str, context: str) -> tuple[int, int]:
+        """(events, censored) among the kept samples (unweighted)."""
+        s = self._series.get((arm, context))
+        if not s:
+            return (0, 0)
+        cens = sum(1 for x in s.samples if x.censored)
+        return (len(s.samples) - cens, cens)
+
+    def effective_samples(self, arm: str, context: str) -> float:
+        """Sum of the forgetting weights: how many samples the estimate is worth (shrinks
+        while other arms of the context are run, with scope "context")."""
+        return float(self.weights(arm, context).sum())
+
+    def has_data(self, arm: str, context: str) -> bool:
+        return (arm, context) in self._series
+
+    def curve(self, arm: str, context: str) -> SurvivalCurve:
+        """Point estimate: the forgetting-weighted KM curve. With no data, the optimistic
+        prior (S = 0 from prior_ms on)."""
+        s = self._series.get((arm, context))
+        if s is None:
+            return self._prior_curve()
+        if s._curve is None:
+            d, c = self._arrays(s)
+            # KM is invariant to a common weight factor, so weigh relative to this series'
+            # newest sample: the same estimate, no underflow for an arm not run for long,
+            # and the cache stays valid while other arms of the context record.
+            s._curve = kaplan_meier(d, c, self._own_weights(s))
+        return s._curve
+
+    def survival(self, arm: str, context: str, t_ms: float) -> float:
+        """Estimated S(t) = P(time-to-solution > t_ms) (weighted KM; the prior with no data)."""
+        return self.curve(arm, context).at(t_ms)
+
+    def quantile(self, arm: str, context: str, p: float) -> float:
+        """Estimated p-quantile of the time-to-solution [ms]; inf when KM never reaches p
+        (too much censoring, or the arm rarely solves)."""
+        return self.curve(arm, context).quantile(p)
+
+    def draw_curve(self, arm: str, context: str, rng: np.random.Generator) -> SurvivalCurve:
+        """One posterior draw of the whole survival curve, for Thompson sampling.
+
+        Choice: a Dirichlet-weighted KM (Bayesian bootstrap, Rubin 1981) over the kept
+        samples plus the optimistic prior atom, i.e. a draw from the Dirichlet-process
+        posterior whose base measure is a point mass at prior_ms. Each sample's Dirichlet
+        parameter is its forgetting weight (Gamma(w_i) draws, normalised implicitly by KM),
+        the prior atom's is prior_weight. Why this and not a Beta on S(T): it respects
+        censoring exactly as the point estimate does (losers are censored at the winner's
+        time, usually well before the deadline, so counting "solved by T" would be biased),
+        it yields whole curves (the policy also needs the race's restricted mean time), its
+        spread shrinks like 1/sqrt(effective samples), so forgetting automatically widens it
+        again, and an untried or starved arm draws optimistic curves now and then.
+        """
+        s = self._series.get((arm, context))
+        cfg = self.config
+        if s is None:
+            d = np.asarray([cfg.prior_ms])
+            c = np.asarray([False])
+            w = np.asarray([1.0])
+        else:
+            d0, c0 = self._arrays(s)
+            d = np.append(d0, cfg.prior_ms)
+            c = np.append(c0, False)
+            alpha = np.append(self.weights(arm, context), cfg.prior_weight)
+            w = rng.gamma(alpha)
+        return kaplan_meier(d, c, w)
+
+    def draw_survival(self, arm: str, context: str, t_ms: float, rng: np.random.Generator) -> float:
+        """One posterior draw of S(t_ms) (see `draw_curve`)."""
+        return self.draw_curve(arm, context, rng).at(t_ms)
+
+    def keys(self) -> list[tuple[str, str]]:
+        """Every (arm, context) with data."""
+        return list(self._series)
+
+    def snapshot(self, times_ms: tuple[float, ...] | None = None) -> dict:
+        """Plain data for the API and dashboard:
+        {context: {arm: {events, censored, effective_samples, total_recorded, median_ms,
+        p95_ms, survival: {"<t_ms>": S}}}}; an infinite quantile is None."""
+        ts = self.SNAPSHOT_TIMES_MS if times_ms is None else times_ms
+        out: dict[str, dict[str, dict]] = {}
+        for (arm, context), s in sorted(self._series.items()):
+            ev, ce = self.counts(arm, context)
+            cur = self.curve(arm, context)
+            out.setdefault(context, {})[arm] = {
+                "events": ev,
+                "censored": ce,
+                "effective_samples": round(self.effective_samples(arm, context), 3),
+                "total_recorded": s.total_recorded,
+                "median_ms": _finite_or_none(cur.quantile(0.5)),
+                "p95_ms": _finite_or_none(cur.quantile(0.95)),
+                "survival": {f"{t:g}": round(cur.at(t), 6) for t in ts},
+            }
+        return {
+            "forgetting": self.config.forgetting,
+            "max_samples": self.config.max_samples,
+            "contexts": out,
+        }
+
+    # -- internals -----------------------------------------------------------------------
+
+    def _own_weights(self, s: _Series) -> np.ndarray:
+        age = s.clocks[-1] - np.fromiter(s.clocks, dtype=float, count=len(s.clocks))
+        return self.config.forgetting**age
+
+    def _prior_curve(self) -> SurvivalCurve:
+        return SurvivalCurve(np.asarray([self.config.prior_ms]), np.asarray([0.0]))
+
+    @staticmethod
+    def _arrays(s: _Series) -> tuple[np.ndarray, np.ndarray]:
+        d = np.fromiter((x.duration_ms for x in s.samples), dtype=float, count=len(s.samples))
+        c = np.fromiter((x.censored for x in s.samples), dtype=bool, count=len(s.samples))
+        return d, c
+
+
+def _finite_or_none(x: float) -> float | None:
+    return round(x, 4) if math.isfinite(x) else None

@@ -1,0 +1,249 @@
+"""Online PRM parameter tuning from query outcomes (SamPP sections 3.5 and 6.6).
+
+The paper: a denser roadmap (more PrmInitialStates) makes it likelier that start and goal
+connect, but a large roadmap slows the query's graph search ("start with a rather low value;
+if start and/or goal cannot be connected, increase it"; "a larger roadmap leads to longer
+query response time"). So: connection failures densify, slow queries on a big map thin.
+
+Tuned parameters (names as in the PRM arms' parameter set): `initial_states`
+(PrmInitialStates), `max_conn_numb` (PrmMaxConnNumb, k) and `max_conn_dist`
+(PrmMaxConnDist). The tuner only proposes; the supervisor applies a change (rebuilding or
+growing the roadmap) and keeps feeding outcomes of queries on the new map.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+
+log = logging.getLogger(__name__)
+
+Number = float | int
+
+#: Parameters the tuner knows, and whether each is an integer.
+TUNABLE: dict[str, bool] = {"initial_states": True, "max_conn_numb": True, "max_conn_dist": False}
+
+
+@dataclass(frozen=True)
+class QueryOutcome:
+    """One roadmap query.
+
+    connected: start and goal both reached a common component of the roadmap (False: the
+    query failed to connect, whatever the reason). query_ms: the query's time [ms].
+    vertices: roadmap vertices at query time.
+    """
+
+    connected: bool
+    query_ms: float
+    vertices: int
+
+
+@dataclass(frozen=True)
+class TuningChange:
+    """One parameter change: the values before and after, and why."""
+
+    query_index: int  # outcomes observed when the change was made
+    old: Mapping[str, Number] = field(hash=False)
+    new: Mapping[str, Number] = field(hash=False)
+    reason: str = ""
+
+    def as_dict(self) -> dict:
+        return {
+            "query_index": self.query_index,
+            "old": dict(self.old),
+            "new": dict(self.new),
+            "reason": self.reason,
+        }
+
+
+@dataclass(frozen=True)
+class TunerConfig:
+    """When and how much to change.
+
+    window: outcomes considered per decision [queries]; cleared after every change (the
+        evidence was about the old parameters).
+    densify_failures: connection failures within the window that trigger a densify.
+    slow_query_ms: a connected query slower than this is slow [ms].
+    slow_fraction: thin when at least this share of the window's connected queries is slow
+        (and the window holds at least min_observations)...
+    large_map_vertices: ... and their median roadmap size is at least this [vertices].
+    min_observations: outcomes needed before thinning.
+    grow_factor: densify multiplies initial_states (then max_conn_dist) by this.
+    shrink_factor: thinning multiplies initial_states by this and lowers max_conn_numb by 1.
+    conn_numb_step: densify's last rung adds this to max_conn_numb.
+    """
+
+    window: int = 8
+    densify_failures: int = 2
+    slow_query_ms: float = 50.0
+    slow_fraction: float = 0.5
+    large_map_vertices: int = 200
+    min_observations: int = 4
+    grow_factor: float = 1.5
+    shrink_factor: float = 0.75
+    conn_numb_step: int = 2
+
+    def __post_init__(self) -> None:
+        if self.window < 1 or not 1 <= self.densify_failures <= self.window:
+            raise ValueError("need window >= 1 and 1 <= densify_failures <= window")
+        if not 1 <= self.min_observations <= self.window:
+            raise ValueError("need 1 <= min_observations <= window")
+        if not (self.grow_factor > 1.0 and 0.0 < self.shrink_factor < 1.0):
+            raise ValueError("need grow_factor > 1 and 0 < shrink_factor < 1")
+        if not 0.0 < self.slow_fraction <= 1.0 or self.slow_query_ms <= 0:
+            raise ValueError("need 0 < slow_fraction <= 1 and slow_query_ms > 0")
+        if self.conn_numb_step < 1:
+            raise ValueError("conn_numb_step must be >= 1")
+
+
+class PrmTuner:
+    """Adapts PRM parameters from query outcomes; every change is logged and kept in
+    `history`.
+
+    initial: starting values of the parameters to tune (a subset of `TUNABLE`).
+    bounds: inclusive (lo, hi) for each of them; values never leave these.
+    Densify (>= densify_failures failures in the window): initial_states x grow_factor; at
+    its upper bound, max_conn_dist x grow_factor; at that one's too, max_conn_numb +
+    conn_numb_step. Thin (slow queries on a large map, no failure in the window):
+    initial_states x shrink_factor and max_conn_numb - 1, but never back to a value at which
+    connections failed (that floor is forgotten by `reset`).
+    """
+
+    def __init__(
+        self,
+        initial: Mapping[str, Number],
+        bounds: Mapping[str, tuple[Number, Number]],
+        config: TunerConfig | None = None,
+    ) -> None:
+        unknown = sorted(set(initial) - set(TUNABLE))
+        if unknown or not initial:
+            raise ValueError(
+                f"unknown or no tunable parameter(s) {', '.join(unknown)}; valid: {', '.join(TUNABLE)}"
+            )
+        missing = sorted(set(initial) - set(bounds))
+        if missing:
+            raise ValueError(f"no bounds for {', '.join(missing)}")
+        self.config = config or TunerConfig()
+        self.bounds: dict[str, tuple[Number, Number]] = {}
+        for name in initial:
+            lo, hi = bounds[name]
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+                raise ValueError(f"{name}: bounds {bounds[name]!r} are not a finite lo <= hi")
+            self.bounds[name] = (lo, hi)
+            if not lo <= initial[name] <= hi:
+                raise ValueError(f"{name}: initial {initial[name]!r} outside bounds [{lo}, {hi}]")
+        self._params: dict[str, Number] = {k: self._typed(k, v) for k, v in initial.items()}
+        self._window: deque[QueryOutcome] = deque(maxlen=self.config.window)
+        self._floors: dict[str, Number] = {}
+        self._observed = 0
+        self.history: list[TuningChange] = []
+
+    @property
+    def params(self) -> dict[str, Number]:
+        """The current values (a copy)."""
+        return dict(self._params)
+
+    def reset(self) -> None:
+        """Forget the window and the learned floors (e.g. after the scene changed)."""
+        self._window.clear()
+        self._floors.clear()
+
+    def observe(self, outcome: QueryOutcome) -> TuningChange | None:
+        """Take one query outcome; return the change it triggered, if any."""
+        cfg = self.config
+        self._observed += 1
+        self._window.append(outcome)
+        failures = sum(1 for o in self._window if not o.connected)
+        if failures >= cfg.densify_failures:
+            return self._densify(failures)
+        connected = [o for o in self._window if o.connected]
+        if failures == 0 and len(connected) >= cfg.min_observations:
+            slow = [o for o in connected if o.query_ms > cfg.slow_query_ms]
+            if len(slow) >= cfg.slow_fraction * len(connected):
+                sizes = sorted(o.vertices for o in slow)
+                median_v = sizes[len(sizes) // 2]
+                if median_v >= cfg.large_map_vertices:
+                    return self._thin(len(slow), len(connected), median_v)
+        return None
+
+    # -- moves ---------------------------------------------------------------------------
+
+    def _densify(self, failures: int) -> TuningChange | None:
+        cfg = self.config
+        why = f"{failures} of the last {len(self._window)} queries failed to connect start or goal"
+        for name, up in (
+            ("initial_states", lambda v: v * cfg.grow_factor),
+            ("max_conn_dist", lambda v: v * cfg.grow_factor),
+            ("max_conn_numb", lambda v: v + cfg.conn_numb_step),
+        ):
+            if name not in self._params:
+                continue
+            old = self._params[name]
+            new = self._clamp(name, up(old))
+            if new != old:
+                if TUNABLE[name]:
+                    self._floors[name] = max(self._floors.get(name, old + 1), old + 1)
+                return self._apply({name: new}, f"{why}: densify")
+        return self._at_bounds(f"{why}, but every densifying parameter is at its upper bound")
+
+    def _thin(self, slow: int, connected: int, median_v: int) -> TuningChange | None:
+        cfg = self.config
+        why = (
+            f"{slow} of the last {connected} connected queries took over {cfg.slow_query_ms:g} ms "
+            f"on a roadmap of median {median_v} vertices"
+        )
+        changes: dict[str, Number] = {}
+        for name, down in (
+            ("initial_states", lambda v: v * cfg.shrink_factor),
+            ("max_conn_numb", lambda v: v - 1),
+        ):
+            if name not in self._params:
+                continue
+            old = self._params[name]
+            new = self._clamp(name, down(old))
+            new = max(new, self._floors.get(name, new))
+            if new < old:
+                changes[name] = new
+        if not changes:
+            return self._at_bounds(f"{why}, but the thinning parameters are at their floors")
+        return self._apply(changes, f"{why}: thin")
+
+    def _apply(self, changes: dict[str, Number], reason: str) -> TuningChange:
+        old = dict(self._params)
+        self._params.update(changes)
+        detail = ", ".join(f"{k} {old[k]:g} -> {v:g}" for k, v in changes.items())
+        change = TuningChange(
+            self._observed,
+            MappingProxyType(old),
+            MappingProxyType(dict(self._params)),
+            f"{reason} ({detail})",
+        )
+        self.history.append(change)
+        self._window.clear()
+        log.info("PRM tuner: %s", change.reason)
+        return change
+
+    def _at_bounds(self, reason: str) -> None:
+        log.info("PRM tuner: no change: %s", reason)
+        self._window.clear()
+        return None
+
+    def _clamp(self, name: str, value: float) -> Number:
+        lo, hi = self.bounds[name]
+        v = min(max(value, lo), hi)
+        if TUNABLE[name]:
+            # Move by at least one whole unit, without leaving the bounds.
+            old = self._params[name]
+            r = round(v)
+            if r == old and v != old:
+                r = old + (1 if v > old else -1)
+            return int(min(max(r, math.ceil(lo)), math.floor(hi)))
+        return float(v)
+
+    @staticmethod
+    def _typed(name: str, value: Number) -> Number:
+        return round(value) if TUNABLE[name] else float(value)
