@@ -115,7 +115,8 @@ class CollisionWorld:
     def scene_version(self) -> int:
         return self.scene.version
 
-    def _bound(self, o: Obstacle) -> tuple[np.ndarray, float]:
+    def bounding_sphere(self, o: Obstacle) -> tuple[np.ndarray, float]:
+        """World centre and radius of a sphere around an obstacle."""
         c, r = _shape_centre(o.shape)
         m = o.pose.matrix()
         return (m @ np.append(c, 1.0))[:3], r
@@ -124,7 +125,7 @@ class CollisionWorld:
         obj = fcl.CollisionObject(fcl_geometry(o.shape), _tf(o.pose.matrix()))
         self._objs[o.id] = obj
         self._manager.registerObject(obj)
-        c, r = self._bound(o)
+        c, r = self.bounding_sphere(o)
         self._row[o.id] = len(self._ids)
         self._ids.append(o.id)
         self._ocentre = np.vstack([self._ocentre, c])
@@ -159,7 +160,7 @@ class CollisionWorld:
             obj = self._objs[m.id]
             obj.setTransform(_tf(new.pose.matrix()))
             self._manager.update(obj)
-            c, r = self._bound(new)
+            c, r = self.bounding_sphere(new)
             self._ocentre[self._row[m.id]] = c
             self._oradius[self._row[m.id]] = r
             self._kdtree = self._reach2 = None
@@ -173,6 +174,12 @@ class CollisionWorld:
         """(N, dof) -> (N, G, 4, 4) world poses of every robot collision shape."""
         t = self.robot.fk(q)
         return t[:, self._gpart] @ self._glocal
+
+    def shape_spheres(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounding spheres of every robot shape: (N, G, 3) world centres and (G,) radii."""
+        poses = self.geometry_poses(np.atleast_2d(q))
+        c = self._gshape_centre
+        return (poses[:, :, :3, :3] @ c[:, :3, None])[..., 0] + poses[:, :, :3, 3], self._gradius
 
     def _near(self, t: np.ndarray) -> np.ndarray:
         """(N, P, 4, 4) part frames -> (N, G) bool: shape may touch an obstacle."""

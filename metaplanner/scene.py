@@ -54,10 +54,10 @@ class Scene:
     """Obstacles by id. Listeners get (mutation, old obstacle, new obstacle) after each change,
     so a collision world can update only what moved."""
 
-    def __init__(self, obstacles: Iterable[Obstacle] = ()) -> None:
+    def __init__(self, obstacles: Iterable[Obstacle] = (), version: int = 0) -> None:
         self._obstacles: dict[str, Obstacle] = {}
         self._listeners: list[Listener] = []
-        self.version = 0
+        self.version = version
         for o in obstacles:
             if o.id in self._obstacles:
                 raise SceneError(f"obstacle id {o.id!r} is used twice")
