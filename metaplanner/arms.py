@@ -27,7 +27,11 @@ class Planner(Protocol):
 
 @runtime_checkable
 class RoadmapPlanner(Protocol):
+    built: bool
+
     def build(self, rng: np.random.Generator, stop: Stop) -> BuildReport: ...
+
+    def resume(self, rng: np.random.Generator, stop: Stop) -> BuildReport: ...
 
     def query(self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop) -> RawSolve: ...
 

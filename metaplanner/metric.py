@@ -107,6 +107,8 @@ class Metric:
         d = np.abs(self.diff(a, b))
         n = max(1, math.ceil(float((d / self.resolutions).max()) - 1e-9))
         step_cost = float(d @ self.weights) / n
+        if step_cost <= 0.0:  # a zero-length motion: only its end state
+            return np.array([1.0])
         stride = 1 if step_cost >= self.min_cost else max(1, math.ceil(self.min_cost / step_cost - 1e-9))
         idx = np.arange(stride, n, stride)
         return np.append(idx / n, 1.0)

@@ -119,7 +119,7 @@ def solve(
         raw: RawSolve
         if spec.multi_query and isinstance(planner, RoadmapPlanner):
             if build_ms is None and not getattr(planner, "built", False):
-                report = planner.build(rng, stop)
+                report = planner.resume(rng, stop)  # keeps a map an earlier stop cut short
                 build_ms = (time.perf_counter() - ts) * 1000
                 if report.status in (Status.TIMEOUT, Status.CANCELLED) and stop.reason() is not None:
                     solve_ms += build_ms

@@ -51,3 +51,8 @@ def test_path_length():
     m = metric()
     p = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]])
     assert m.path_length(p) == 2.0 + 1.0
+
+
+def test_zero_length_motion_checks_only_its_end():
+    m = metric()
+    assert np.allclose(m.check_fractions(np.ones(2), np.ones(2)), [1.0])
