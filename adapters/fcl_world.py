@@ -8,6 +8,7 @@ vectorised step instead of a Python call per part.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import fcl
@@ -82,8 +83,12 @@ class CollisionWorld:
                 obj = fcl.CollisionObject(fcl_geometry(placed.shape), fcl.Transform())
                 self._geoms.append(_RobotGeom(pi, local, centre, r, obj))
         self._gpart = np.array([g.part for g in self._geoms], dtype=int)
-        self._glocal = np.stack([g.local for g in self._geoms]) if self._geoms else np.zeros((0, 4, 4))
-        self._gshape_centre = np.stack([g.centre for g in self._geoms]) if self._geoms else np.zeros((0, 4))
+        self._glocal = (
+            np.stack([g.local for g in self._geoms]) if self._geoms else np.zeros((0, 4, 4))
+        )
+        self._gshape_centre = (
+            np.stack([g.centre for g in self._geoms]) if self._geoms else np.zeros((0, 4))
+        )
         # bounding centres in the part frames, for the batched pass over FK output
         self._gcentre = np.einsum("gij,gj->gi", self._glocal, self._gshape_centre)
         self._gradius = np.array([g.radius for g in self._geoms])
@@ -151,7 +156,11 @@ class CollisionWorld:
     def _on_mutation(self, m: Mutation, old: Obstacle | None, new: Obstacle | None) -> None:
         if new is None:
             self._delete(m.id)
-        elif old is None or old.shape != new.shape or new.shape.kind == "mesh" and old.shape is not new.shape:
+        elif (
+            old is None
+            or old.shape != new.shape
+            or (new.shape.kind == "mesh" and old.shape is not new.shape)
+        ):
             if old is not None:
                 self._delete(m.id)
             self._insert(new)
@@ -217,7 +226,9 @@ class CollisionWorld:
         self._manager.collide(obj, flag, self._stop_at_hit)
         return flag[0]
 
-    def _stop_at_hit(self, o1: fcl.CollisionObject, o2: fcl.CollisionObject, flag: list[bool]) -> bool:
+    def _stop_at_hit(
+        self, o1: fcl.CollisionObject, o2: fcl.CollisionObject, flag: list[bool]
+    ) -> bool:
         if fcl.collide(o1, o2, self._request, fcl.CollisionResult()):
             flag[0] = True
             return True
@@ -242,7 +253,9 @@ class CollisionWorld:
                 return False
         return not (self.self_collision and self._self_pairs and self._self_hit(poses))
 
-    def validity(self, q: np.ndarray, order: np.ndarray | None = None, stop_at_first: bool = True) -> np.ndarray:
+    def validity(
+        self, q: np.ndarray, order: np.ndarray | None = None, stop_at_first: bool = True
+    ) -> np.ndarray:
         """Validity of each row of q (N, dof), evaluated in `order` (default: row order).
         With stop_at_first, rows after the first invalid one (in that order) stay False and
         are not counted as checked."""
@@ -256,7 +269,9 @@ class CollisionWorld:
         ok = np.zeros(n, dtype=bool)
         for i in range(n) if order is None else order:
             self.state_checks += 1
-            if (not any_near[i] and not check_self) or self._state_ok(poses[i], np.flatnonzero(near[i])):
+            if (not any_near[i] and not check_self) or self._state_ok(
+                poses[i], np.flatnonzero(near[i])
+            ):
                 ok[i] = True
             elif stop_at_first:
                 break
@@ -296,7 +311,7 @@ class CollisionWorld:
             return False
         return all(
             self.all_valid(self.metric.interpolate(a, b, self.metric.dense_fractions(a, b, factor)))
-            for a, b in zip(path[:-1], path[1:], strict=True)
+            for a, b in itertools.pairwise(path)
         )
 
     def colliding_obstacles(self, q: np.ndarray) -> list[str]:
@@ -310,4 +325,3 @@ class CollisionWorld:
                 if fcl.collide(g.obj, obj, self._request, fcl.CollisionResult()):
                     hits.add(names.get(id(obj), oid))
         return sorted(hits)
-

@@ -23,4 +23,9 @@ def load_mesh(path: Path, scale: tuple[float, float, float] = (1.0, 1.0, 1.0)) -
 
 
 def mesh_from_arrays(vertices: np.ndarray, faces: np.ndarray, source: str = "inline") -> Shape:
-    return Shape(kind="mesh", vertices=np.asarray(vertices, float), faces=np.asarray(faces, np.int32), source=source)
+    return Shape(
+        kind="mesh",
+        vertices=np.asarray(vertices, float),
+        faces=np.asarray(faces, np.int32),
+        source=source,
+    )

@@ -22,7 +22,9 @@ from metaplanner.world import World
 
 
 class Planner(Protocol):
-    def solve(self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop) -> RawSolve: ...
+    def solve(
+        self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop
+    ) -> RawSolve: ...
 
 
 @runtime_checkable
@@ -33,9 +35,13 @@ class RoadmapPlanner(Protocol):
 
     def resume(self, rng: np.random.Generator, stop: Stop) -> BuildReport: ...
 
-    def query(self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop) -> RawSolve: ...
+    def query(
+        self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop
+    ) -> RawSolve: ...
 
-    def solve(self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop) -> RawSolve: ...
+    def solve(
+        self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop
+    ) -> RawSolve: ...
 
 
 @dataclass(frozen=True)
@@ -77,7 +83,9 @@ class ArmRegistry:
         try:
             return self._specs[name]
         except KeyError:
-            raise UnknownArmError(f"unknown arm {name!r}; valid: {', '.join(self._specs)}") from None
+            raise UnknownArmError(
+                f"unknown arm {name!r}; valid: {', '.join(self._specs)}"
+            ) from None
 
     def names(self) -> list[str]:
         return list(self._specs)

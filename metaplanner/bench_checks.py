@@ -17,7 +17,9 @@ from metaplanner.scene import Obstacle, Scene
 from metaplanner.solving import solve
 
 
-def _spheres(count: int, rng: np.random.Generator, radius: float = 0.05, spread: float = 2.0) -> list[Obstacle]:
+def _spheres(
+    count: int, rng: np.random.Generator, radius: float = 0.05, spread: float = 2.0
+) -> list[Obstacle]:
     return [
         Obstacle(f"s{i}", Shape("sphere", radius=radius), Pose((float(x), float(y), 0.0)))
         for i, (x, y) in enumerate(rng.uniform(-spread, spread, (count, 2)))
@@ -60,12 +62,14 @@ def check_costs(samples: int = 2000, seed: int = 0) -> list[dict[str, Any]]:
         d = rng.uniform(-1, 1, (samples, robot.dof)) * step
         b = np.clip(q + d, robot.lower, robot.upper)
         valid = world.validity(q, stop_at_first=False)
-        single = _time_per_call(lambda i: world.is_valid(q[i]), samples)
+        single = _time_per_call(lambda i, world=world, q=q: world.is_valid(q[i]), samples)
         t = time.perf_counter()
         world.validity(q, stop_at_first=False)
         batched = (time.perf_counter() - t) / samples * 1e6
         world.reset_counters()
-        motion = _time_per_call(lambda i: world.check_motion(q[i], b[i]), samples)
+        motion = _time_per_call(
+            lambda i, world=world, q=q, b=b: world.check_motion(q[i], b[i]), samples
+        )
         rows.append(
             {
                 "robot": label,
@@ -80,7 +84,9 @@ def check_costs(samples: int = 2000, seed: int = 0) -> list[dict[str, Any]]:
     return rows
 
 
-def solve_times(arms: tuple[str, ...] = ("RRT-vis", "RRT-cla"), seeds: int = 20) -> list[dict[str, Any]]:
+def solve_times(
+    arms: tuple[str, ...] = ("RRT-vis", "RRT-cla"), seeds: int = 20
+) -> list[dict[str, Any]]:
     from metaplanner.scenario import builtin_names
 
     rows = []
@@ -91,7 +97,10 @@ def solve_times(arms: tuple[str, ...] = ("RRT-vis", "RRT-cla"), seeds: int = 20)
         world = app.world_for(sc)
         for arm in arms:
             spec = app.registry().get(arm)
-            results = [solve(world, spec, sc.start, sc.goal, seed=s, budget_ms=10_000) for s in range(seeds)]
+            results = [
+                solve(world, spec, sc.start, sc.goal, seed=s, budget_ms=10_000)
+                for s in range(seeds)
+            ]
             ms = np.array([r.total_time_ms for r in results])
             rows.append(
                 {

@@ -47,11 +47,15 @@ def cmd_solve(args: argparse.Namespace) -> int:
     else:
         stages = ""
         if r.build_time_ms is not None:
-            stages = f" (processing {r.build_time_ms:.2f} ms, query {r.query_time_ms or 0.0:.2f} ms)"
+            stages = (
+                f" (processing {r.build_time_ms:.2f} ms, query {r.query_time_ms or 0.0:.2f} ms)"
+            )
         print(f"scenario     {sc.name} ({sc.robot.dof} DOF, {len(sc.obstacles)} obstacles)")
         print(f"arm          {r.arm}  seed {r.seed}")
         print(f"status       {r.status.value}{'  ' + r.message if r.message else ''}")
-        print(f"time         {r.solve_time_ms:.2f} ms planning{stages}, {r.total_time_ms:.2f} ms total")
+        print(
+            f"time         {r.solve_time_ms:.2f} ms planning{stages}, {r.total_time_ms:.2f} ms total"
+        )
         print(f"checks       {r.state_checks} states, {r.motion_checks} motions")
         if r.solved:
             print(
@@ -69,7 +73,9 @@ def cmd_arms(args: argparse.Namespace) -> int:
         print(json.dumps([s.describe() for s in specs], indent=2))
         return 0
     for s in specs:
-        flags = ", ".join(f for f, on in (("multi-query", s.multi_query), ("seeded", s.deterministic)) if on)
+        flags = ", ".join(
+            f for f, on in (("multi-query", s.multi_query), ("seeded", s.deterministic)) if on
+        )
         print(f"{s.name}  [{s.family}{'; ' + flags if flags else ''}]  {s.summary}")
         for p in s.defaults.describe():
             lo, hi = p["range"]
@@ -101,7 +107,9 @@ def cmd_scenarios(args: argparse.Namespace) -> int:
     width = max(len(r["name"]) for r in rows)
     print(f"{'scenario':<{width}}  dof  parts  obstacles  description")
     for r in rows:
-        print(f"{r['name']:<{width}}  {r['dof']:>3}  {r['parts']:>5}  {r['obstacles']:>9}  {r['description']}")
+        print(
+            f"{r['name']:<{width}}  {r['dof']:>3}  {r['parts']:>5}  {r['obstacles']:>9}  {r['description']}"
+        )
     return 0
 
 
@@ -121,7 +129,9 @@ def cmd_bench_checks(args: argparse.Namespace) -> int:
 
 
 def _add_bench_checks(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench-checks", help="measure validity / motion check costs and RRT solve times")
+    p = sub.add_parser(
+        "bench-checks", help="measure validity / motion check costs and RRT solve times"
+    )
     p.add_argument("--samples", type=int, default=2000)
     p.add_argument("--runs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
@@ -135,7 +145,9 @@ def _add_solve(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--planner", required=True, help="arm name (see `metaplanner arms`)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--budget-ms", type=float, default=5000.0)
-    p.add_argument("--param", action="append", metavar="NAME=VALUE", help="override an arm parameter")
+    p.add_argument(
+        "--param", action="append", metavar="NAME=VALUE", help="override an arm parameter"
+    )
     p.add_argument("--json", action="store_true", help="print the result (with the path) as JSON")
     p.set_defaults(func=cmd_solve)
 
@@ -147,7 +159,9 @@ def _add_arms(sub: argparse._SubParsersAction) -> None:
 
 
 def _add_scenarios(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("scenarios", help="list built-in scenarios with DOF, part and obstacle counts")
+    p = sub.add_parser(
+        "scenarios", help="list built-in scenarios with DOF, part and obstacle counts"
+    )
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_scenarios)
 
@@ -163,7 +177,9 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="metaplanner", description=__doc__)
-    parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for add in SUBCOMMANDS:
         add(sub)

@@ -18,7 +18,14 @@ SHAPE_KINDS = ("sphere", "box", "cylinder", "capsule", "mesh")
 def rpy_to_matrix(rpy: tuple[float, float, float] | np.ndarray) -> np.ndarray:
     """Fixed-axis roll-pitch-yaw (URDF convention: R = Rz(yaw) Ry(pitch) Rx(roll))."""
     r, p, y = (float(v) for v in rpy)
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
     return np.array(
         [
             [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -128,9 +135,10 @@ class Shape:
             raise ValueError(f"{self.kind} needs length > 0")
         if self.kind == "box" and (len(self.size) != 3 or min(self.size) <= 0):
             raise ValueError("box needs size = [x, y, z], each > 0")
-        if self.kind == "mesh":
-            if self.vertices is None or self.faces is None or len(self.faces) == 0:
-                raise ValueError("mesh needs vertices and at least one face")
+        if self.kind == "mesh" and (
+            self.vertices is None or self.faces is None or len(self.faces) == 0
+        ):
+            raise ValueError("mesh needs vertices and at least one face")
 
     def bounding_radius(self) -> float:
         """Radius of a sphere around the shape's origin that contains it."""

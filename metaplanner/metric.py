@@ -3,7 +3,8 @@
 Distance is the weighted L1 norm sum_k w_k |dq_k| (unconstrained ROT joints wrap at pi).
 A motion is stepped at the per-joint resolution; a step state is collision-checked only once
 the weighted cost since the last checked state reaches the minimum cost sum_k w_k * res_k
-(SamPP's rule), and the end state is always checked. The paper's "normalised" path length is
+(SamPP's rule), and the end state is always checked. The checked states are spread evenly, so
+they are the same whichever end the motion is checked from. The paper's "normalised" path length is
 the weighted L1 length divided by that minimum cost: the number of discretisation steps.
 """
 
@@ -102,16 +103,22 @@ class Metric:
         return self.wrap(a + fractions[:, None] * d)
 
     def check_fractions(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-        """Fractions of a -> b whose states SamPP's rule checks: every `stride`-th fine step
-        (stride = steps whose cost stays below the minimum cost are skipped) and the end."""
+        """Fractions of a -> b whose states SamPP's rule checks. The motion has n fine steps
+        (no joint moves more than its resolution per step); steps whose cost stays below the
+        minimum cost are skipped, so at most every `stride`-th state needs a check. The
+        checks are spread evenly, m = ceil(n / stride) of them at i / m: the same states from
+        either end, so a motion checked one way is valid the other way too (trees and
+        roadmaps travel edges against the direction they were grown in). The end is last."""
         d = np.abs(self.diff(a, b))
         n = max(1, math.ceil(float((d / self.resolutions).max()) - 1e-9))
         step_cost = float(d @ self.weights) / n
         if step_cost <= 0.0:  # a zero-length motion: only its end state
             return np.array([1.0])
-        stride = 1 if step_cost >= self.min_cost else max(1, math.ceil(self.min_cost / step_cost - 1e-9))
-        idx = np.arange(stride, n, stride)
-        return np.append(idx / n, 1.0)
+        stride = (
+            1 if step_cost >= self.min_cost else max(1, math.ceil(self.min_cost / step_cost - 1e-9))
+        )
+        m = max(1, math.ceil(n / stride - 1e-9))
+        return np.arange(1, m + 1) / m
 
     def dense_fractions(self, a: np.ndarray, b: np.ndarray, factor: float = 2.0) -> np.ndarray:
         """Every fine step at resolution / factor, end included: the dense re-validation that a

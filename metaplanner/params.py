@@ -15,7 +15,9 @@ from metaplanner.errors import ParamError
 
 def param(default: Any, lo: float, hi: float, unit: str = "", doc: str = "") -> Any:
     """A declared parameter: default and inclusive range [lo, hi]."""
-    return dataclasses.field(default=default, metadata={"range": (lo, hi), "unit": unit, "doc": doc})
+    return dataclasses.field(
+        default=default, metadata={"range": (lo, hi), "unit": unit, "doc": doc}
+    )
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ every message, and the pipe's end, into a callback: a worker that dies is notice
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing as mp
 import threading
@@ -24,19 +25,31 @@ class LocalWorker:
     """One worker process in slot `slot`. `generation` tells respawned workers apart so a
     late message from a dead one is never taken for its successor's."""
 
-    def __init__(self, slot: int, generation: int, init: dict[str, Any], on_message: OnMessage, on_death: OnDeath) -> None:
+    def __init__(
+        self,
+        slot: int,
+        generation: int,
+        init: dict[str, Any],
+        on_message: OnMessage,
+        on_death: OnDeath,
+    ) -> None:
         self.slot, self.generation = slot, generation
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(
-            target=process_main, args=(child, encode({**init, "worker": slot})), name=f"metaplanner-worker-{slot}", daemon=True
+            target=process_main,
+            args=(child, encode({**init, "worker": slot})),
+            name=f"metaplanner-worker-{slot}",
+            daemon=True,
         )
         self.process.start()
         child.close()
         self._send_lock = threading.Lock()
         self._closing = False
         self._on_message, self._on_death = on_message, on_death
-        self._reader = threading.Thread(target=self._read, name=f"worker-{slot}-reader", daemon=True)
+        self._reader = threading.Thread(
+            target=self._read, name=f"worker-{slot}-reader", daemon=True
+        )
         self._reader.start()
 
     @property
@@ -57,7 +70,9 @@ class LocalWorker:
             self._on_message(self.slot, self.generation, msg)
         self.process.join(timeout=1.0)
         if not self._closing:
-            self._on_death(self.slot, self.generation, f"worker process exited (code {self.process.exitcode})")
+            self._on_death(
+                self.slot, self.generation, f"worker process exited (code {self.process.exitcode})"
+            )
 
     def send(self, msg: dict[str, Any]) -> bool:
         try:
@@ -81,10 +96,8 @@ class LocalWorker:
         if self.process.is_alive():
             self.process.kill()
             self.process.join(1.0)
-        try:
+        with contextlib.suppress(OSError):
             self._conn.close()
-        except OSError:
-            pass
         deadline = time.monotonic() + 1.0
         while self._reader.is_alive() and time.monotonic() < deadline:
             self._reader.join(0.05)

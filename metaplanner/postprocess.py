@@ -17,7 +17,9 @@ def _dedupe(path: np.ndarray) -> np.ndarray:
     return path[keep]
 
 
-def shortcut(world: World, path: np.ndarray, rng: np.random.Generator, rounds: int | None = None) -> np.ndarray:
+def shortcut(
+    world: World, path: np.ndarray, rng: np.random.Generator, rounds: int | None = None
+) -> np.ndarray:
     """Random shortcuts between path vertices (replace i..j by a straight motion when it is
     valid), then a greedy pass that joins each vertex to the furthest one it sees among the
     next few. `rounds` defaults to 3 per vertex, at most 120."""

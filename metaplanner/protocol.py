@@ -41,7 +41,12 @@ def finite_or_none(x: float | None) -> float | None:
 def shape_to_data(s: Shape) -> dict[str, Any]:
     if s.kind == "mesh":
         assert s.vertices is not None and s.faces is not None
-        return {"kind": "mesh", "vertices": s.vertices.tolist(), "faces": s.faces.tolist(), "source": s.source}
+        return {
+            "kind": "mesh",
+            "vertices": s.vertices.tolist(),
+            "faces": s.faces.tolist(),
+            "source": s.source,
+        }
     return s.describe()
 
 
@@ -109,7 +114,9 @@ def mutation_from_data(d: Any, field: str = "mutation") -> Mutation:
     try:
         op = MutationOp(d.get("op"))
     except ValueError:
-        raise ProtocolError(f"{field}.op: must be one of {', '.join(o.value for o in MutationOp)}") from None
+        raise ProtocolError(
+            f"{field}.op: must be one of {', '.join(o.value for o in MutationOp)}"
+        ) from None
     try:
         return Mutation(
             op,

@@ -48,7 +48,9 @@ def displacement_bound(world: World, samples: int = 64, seed: int = 0) -> float:
     return SAFETY * worst
 
 
-def clearances(world: World, vertices: np.ndarray, spheres: list[tuple[np.ndarray, float]]) -> np.ndarray:
+def clearances(
+    world: World, vertices: np.ndarray, spheres: list[tuple[np.ndarray, float]]
+) -> np.ndarray:
     """Per vertex: the smallest gap between a robot shape's bounding sphere and a changed
     obstacle's bounding sphere (negative = overlapping)."""
     if not spheres or len(vertices) == 0:

@@ -8,6 +8,7 @@ kinematics `fk(Q)` for N configurations at once.
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass, field
 from enum import StrEnum
@@ -171,7 +172,12 @@ class Robot:
         res: list[float] = []
         wraps: list[bool] = []
         for b in base:
-            if b.type not in (JointType.TRANS, JointType.TRANS_CSTR, JointType.ROT, JointType.ROT_CSTR):
+            if b.type not in (
+                JointType.TRANS,
+                JointType.TRANS_CSTR,
+                JointType.ROT,
+                JointType.ROT_CSTR,
+            ):
                 raise ValueError(f"base joint {b.name!r}: type must be TRANS(_CSTR) or ROT(_CSTR)")
             if b.axis not in BASE_AXES:
                 raise ValueError(f"base joint {b.name!r}: axis must be x, y or z")
@@ -202,7 +208,7 @@ class Robot:
                 xs = [x for x, _ in p.table]
                 if len(xs) < 2:
                     raise ValueError(f"part {p.name!r}: a lookup table needs at least two rows")
-                if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
+                if any(b <= a for a, b in itertools.pairwise(xs)):
                     raise ValueError(
                         f"part {p.name!r}: lookup table is not strictly increasing in its reference joint"
                     )
@@ -213,7 +219,11 @@ class Robot:
                 raise ValueError(f"joint {n!r}: weight and resolution must be > 0")
         index = {p.id: i for i, p in enumerate(ordered)}
         parent_index = tuple(-1 if p.parent is None else index[p.parent] for p in ordered)
-        consts = np.stack([dh_matrix(p.a, p.d, p.alpha, p.theta) for p in ordered]) if ordered else np.zeros((0, 4, 4))
+        consts = (
+            np.stack([dh_matrix(p.a, p.d, p.alpha, p.theta) for p in ordered])
+            if ordered
+            else np.zeros((0, 4, 4))
+        )
         deps = tuple(
             (
                 i,
@@ -226,7 +236,11 @@ class Robot:
         )
         rot = np.array([i for i, p in enumerate(ordered) if p.type.rotational], dtype=int)
         trans = np.array(
-            [i for i, p in enumerate(ordered) if not p.type.rotational and p.type != JointType.RIGID],
+            [
+                i
+                for i, p in enumerate(ordered)
+                if not p.type.rotational and p.type != JointType.RIGID
+            ],
             dtype=int,
         )
         return Robot(

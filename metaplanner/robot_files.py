@@ -22,7 +22,9 @@ from metaplanner.robot import BaseJoint, JointType, Part, Robot
 #: root (adapters.meshes.load_mesh) so the core does not import trimesh.
 MeshLoader = Callable[[Path, tuple[float, float, float]], Shape]
 
-_PI_FORM = re.compile(r"^\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)?)\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$")
+_PI_FORM = re.compile(
+    r"^\s*([+-]?(?:\d+(?:\.\d*)?|\.\d+)?)\s*\*?\s*pi\s*(?:/\s*(\d+(?:\.\d*)?))?\s*$"
+)
 
 PART_KEYS = {
     "id", "name", "parent", "type", "min", "max", "a", "d", "alpha", "theta", "weight",
@@ -74,7 +76,9 @@ def vector(src: str, key: str, value: Any, n: int | None = None) -> tuple[float,
 def check_keys(src: str, key: str, table: dict[str, Any], allowed: set[str]) -> None:
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ModelError(src, key, f"unknown key(s) {', '.join(unknown)}; valid: {', '.join(sorted(allowed))}")
+        raise ModelError(
+            src, key, f"unknown key(s) {', '.join(unknown)}; valid: {', '.join(sorted(allowed))}"
+        )
 
 
 def parse_pose(src: str, key: str, t: dict[str, Any]) -> Pose:
@@ -89,7 +93,9 @@ def parse_pose(src: str, key: str, t: dict[str, Any]) -> Pose:
     return Pose.from_xyz_rpy(xyz, vector(src, f"{key}.rpy", t.get("rpy", [0, 0, 0]), 3))
 
 
-def parse_shape(src: str, key: str, t: Any, base_dir: Path, mesh_loader: MeshLoader | None) -> PlacedShape:
+def parse_shape(
+    src: str, key: str, t: Any, base_dir: Path, mesh_loader: MeshLoader | None
+) -> PlacedShape:
     """A shape table: kind + dimensions + optional pose (xyz, rpy or quat)."""
     if not isinstance(t, dict):
         raise ModelError(src, key, "expected a table")
@@ -102,7 +108,11 @@ def parse_shape(src: str, key: str, t: Any, base_dir: Path, mesh_loader: MeshLoa
         if "file" not in t:
             raise ModelError(src, f"{key}.file", "a mesh needs a file")
         scale_v = t.get("scale", 1.0)
-        scale = (number(src, f"{key}.scale", scale_v),) * 3 if not isinstance(scale_v, list) else vector(src, f"{key}.scale", scale_v, 3)
+        scale = (
+            (number(src, f"{key}.scale", scale_v),) * 3
+            if not isinstance(scale_v, list)
+            else vector(src, f"{key}.scale", scale_v, 3)
+        )
         if mesh_loader is None:
             raise ModelError(src, f"{key}.file", "meshes cannot be loaded here (no mesh loader)")
         path = (base_dir / str(t["file"])).resolve()
@@ -123,7 +133,9 @@ def parse_shape(src: str, key: str, t: Any, base_dir: Path, mesh_loader: MeshLoa
     return PlacedShape(shape, pose)
 
 
-def _table(src: str, key: str, part: dict[str, Any], base_dir: Path) -> tuple[tuple[float, float], ...]:
+def _table(
+    src: str, key: str, part: dict[str, Any], base_dir: Path
+) -> tuple[tuple[float, float], ...]:
     if "table" in part and "table_file" in part:
         raise ModelError(src, key, "give table or table_file, not both")
     if "table_file" in part:
@@ -133,7 +145,9 @@ def _table(src: str, key: str, part: dict[str, Any], base_dir: Path) -> tuple[tu
         except (OSError, ValueError) as e:
             raise ModelError(src, f"{key}.table_file", f"cannot read {path}: {e}") from None
         if rows.shape[1] != 2:
-            raise ModelError(src, f"{key}.table_file", "each row needs two numbers: reference value, value")
+            raise ModelError(
+                src, f"{key}.table_file", "each row needs two numbers: reference value, value"
+            )
         if not np.all(np.isfinite(rows)):
             raise ModelError(src, f"{key}.table_file", "values must be finite")
         return tuple((float(a), float(b)) for a, b in rows)
@@ -190,9 +204,13 @@ def robot_from_dict(
             jt = JointType(p.get("type", "RIGID"))
         except ValueError:
             valid = ", ".join(t.value for t in JointType)
-            raise ModelError(src, f"{key}.type", f"unknown type {p.get('type')!r}; valid: {valid}") from None
+            raise ModelError(
+                src, f"{key}.type", f"unknown type {p.get('type')!r}; valid: {valid}"
+            ) from None
         if jt in (JointType.TRANS, JointType.TRANS_CSTR) and ("min" not in p or "max" not in p):
-            raise ModelError(src, key, f"a {jt.value} joint needs min and max (sampling needs bounds)")
+            raise ModelError(
+                src, key, f"a {jt.value} joint needs min and max (sampling needs bounds)"
+            )
         if jt == JointType.ROT_CSTR and ("min" not in p or "max" not in p):
             raise ModelError(src, key, "a ROT_CSTR joint needs min and max")
         parent = p.get("parent")

@@ -36,10 +36,18 @@ _SAMPLE_BATCH = 256
 @dataclass(frozen=True)
 class RrtParams(Params):
     max_extend_steps: int = param(
-        5, 0, 1_000_000, "steps", "discretisation steps (multiples of the minimum cost) one extension may cover; 0 = until the sample is reached or blocked (visibility)"
+        5,
+        0,
+        1_000_000,
+        "steps",
+        "discretisation steps (multiples of the minimum cost) one extension may cover; 0 = until the sample is reached or blocked (visibility)",
     )
-    goal_bias: float = param(0.05, 0.0, 1.0, "", "probability that a sample is the goal (unidirectional forms)")
-    max_nodes: int = param(200_000, 100, 50_000_000, "nodes", "tree size at which the solve gives up (per tree)")
+    goal_bias: float = param(
+        0.05, 0.0, 1.0, "", "probability that a sample is the goal (unidirectional forms)"
+    )
+    max_nodes: int = param(
+        200_000, 100, 50_000_000, "nodes", "tree size at which the solve gives up (per tree)"
+    )
 
 
 class _Tree:
@@ -138,18 +146,24 @@ class RRT:
             size *= 2
         return b.copy(), reachable
 
-    def solve(self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop) -> RawSolve:
+    def solve(
+        self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop
+    ) -> RawSolve:
         if self.bidirectional:
             return self._solve_bi(start, goal, rng, stop)
         return self._solve_uni(start, goal, rng, stop)
 
-    def _solve_uni(self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop) -> RawSolve:
+    def _solve_uni(
+        self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop
+    ) -> RawSolve:
         tree = _Tree(start, self.world)
         sample = _Sampler(self.world, rng)
         m = self.world.metric
         while (why := stop.reason()) is None:
             if tree.n >= self.params.max_nodes:
-                return RawSolve(Status.TIMEOUT, message=f"tree reached max_nodes={self.params.max_nodes}")
+                return RawSolve(
+                    Status.TIMEOUT, message=f"tree reached max_nodes={self.params.max_nodes}"
+                )
             to_goal = rng.random() < self.params.goal_bias
             target = goal if to_goal else sample()
             i = tree.nearest(target)
@@ -178,13 +192,17 @@ class RRT:
             if reached or self.limit == 0:
                 return last, reached
 
-    def _solve_bi(self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop) -> RawSolve:
+    def _solve_bi(
+        self, start: np.ndarray, goal: np.ndarray, rng: np.random.Generator, stop: Stop
+    ) -> RawSolve:
         ta, tb = _Tree(start, self.world), _Tree(goal, self.world)
         a_is_start = True
         sample = _Sampler(self.world, rng)
         while (why := stop.reason()) is None:
             if max(ta.n, tb.n) >= self.params.max_nodes:
-                return RawSolve(Status.TIMEOUT, message=f"tree reached max_nodes={self.params.max_nodes}")
+                return RawSolve(
+                    Status.TIMEOUT, message=f"tree reached max_nodes={self.params.max_nodes}"
+                )
             s = sample()
             i = ta.nearest(s)
             q, _ = self._extend(ta, i, s)
@@ -211,8 +229,32 @@ def _maker(bidirectional: bool):
 def rrt_arm_specs() -> list[ArmSpec]:
     cla, vis = RrtParams(max_extend_steps=5), RrtParams(max_extend_steps=0)
     return [
-        ArmSpec("RRT-cla", "rrt", "RRT, extension bounded to 5 discretisation steps (SamPP 3.4)", cla, _maker(False)),
-        ArmSpec("RRT-vis", "rrt", "RRT, extension until the sample is reached or blocked (SamPP 3.4)", vis, _maker(False)),
-        ArmSpec("BiRRT-cla", "rrt", "bidirectional RRT-cla (RRT-Connect with bounded steps)", cla, _maker(True)),
-        ArmSpec("BiRRT-vis", "rrt", "bidirectional RRT-vis (trees connect by visibility)", vis, _maker(True)),
+        ArmSpec(
+            "RRT-cla",
+            "rrt",
+            "RRT, extension bounded to 5 discretisation steps (SamPP 3.4)",
+            cla,
+            _maker(False),
+        ),
+        ArmSpec(
+            "RRT-vis",
+            "rrt",
+            "RRT, extension until the sample is reached or blocked (SamPP 3.4)",
+            vis,
+            _maker(False),
+        ),
+        ArmSpec(
+            "BiRRT-cla",
+            "rrt",
+            "bidirectional RRT-cla (RRT-Connect with bounded steps)",
+            cla,
+            _maker(True),
+        ),
+        ArmSpec(
+            "BiRRT-vis",
+            "rrt",
+            "bidirectional RRT-vis (trees connect by visibility)",
+            vis,
+            _maker(True),
+        ),
     ]

@@ -19,7 +19,6 @@ from metaplanner.robot_files import (
     MeshLoader,
     check_keys,
     load_robot_toml,
-    number,
     parse_shape,
     read_toml,
     vector,
@@ -27,7 +26,19 @@ from metaplanner.robot_files import (
 from metaplanner.scene import Obstacle, Scene
 
 SCENARIO_KEYS = {"name", "description", "robot", "start", "goal", "obstacles", "bench", "tags"}
-OBSTACLE_KEYS = {"id", "repeat", "kind", "radius", "size", "length", "file", "scale", "xyz", "rpy", "quat"}
+OBSTACLE_KEYS = {
+    "id",
+    "repeat",
+    "kind",
+    "radius",
+    "size",
+    "length",
+    "file",
+    "scale",
+    "xyz",
+    "rpy",
+    "quat",
+}
 REPEAT_KEYS = {"count", "step"}
 
 #: Turns a URDF file into a Robot (adapters.urdf_import.load_urdf), supplied by the caller.
@@ -68,11 +79,15 @@ def resolve(name_or_path: str) -> Path:
     if candidate.exists():
         return candidate
     raise ModelError(
-        name_or_path, "(scenario)", f"no such file or built-in scenario; built-in: {', '.join(builtin_names())}"
+        name_or_path,
+        "(scenario)",
+        f"no such file or built-in scenario; built-in: {', '.join(builtin_names())}",
     )
 
 
-def _obstacles(src: str, raw: Any, base_dir: Path, mesh_loader: MeshLoader | None) -> list[Obstacle]:
+def _obstacles(
+    src: str, raw: Any, base_dir: Path, mesh_loader: MeshLoader | None
+) -> list[Obstacle]:
     if not isinstance(raw, list):
         raise ModelError(src, "obstacles", "expected a list of [[obstacles]] tables")
     out: list[Obstacle] = []
@@ -110,7 +125,9 @@ def _obstacles(src: str, raw: Any, base_dir: Path, mesh_loader: MeshLoader | Non
 def configuration(src: str, key: str, raw: Any, robot: Robot) -> np.ndarray:
     q = np.array(vector(src, key, raw), dtype=float)
     if len(q) != robot.dof:
-        raise ModelError(src, key, f"has {len(q)} values, the robot {robot.name!r} has {robot.dof} joints")
+        raise ModelError(
+            src, key, f"has {len(q)} values, the robot {robot.name!r} has {robot.dof} joints"
+        )
     return q
 
 

@@ -35,7 +35,10 @@ def check_request(world: World, start: Any, goal: Any) -> tuple[Status, str] | N
         except (TypeError, ValueError):
             return Status.INVALID_REQUEST, f"{name}: expected a list of {robot.dof} numbers"
         if arr.shape != (robot.dof,):
-            return Status.INVALID_REQUEST, f"{name}: expected {robot.dof} values, got shape {list(arr.shape)}"
+            return (
+                Status.INVALID_REQUEST,
+                f"{name}: expected {robot.dof} values, got shape {list(arr.shape)}",
+            )
         if not np.all(np.isfinite(arr)):
             return Status.INVALID_REQUEST, f"{name}: values must be finite"
         if not robot.in_bounds(arr):
@@ -83,7 +86,9 @@ def solve(
     rejected = 0
     raw_norm = math.nan
 
-    def result(status: Status, path: np.ndarray, solve_ms: float, post_ms: float, msg: str = "") -> PlanResult:
+    def result(
+        status: Status, path: np.ndarray, solve_ms: float, post_ms: float, msg: str = ""
+    ) -> PlanResult:
         wl1 = world.metric.path_length(path) if len(path) else math.nan
         return PlanResult(
             status=status,
@@ -121,9 +126,18 @@ def solve(
             if build_ms is None and not getattr(planner, "built", False):
                 report = planner.resume(rng, stop)  # keeps a map an earlier stop cut short
                 build_ms = (time.perf_counter() - ts) * 1000
-                if report.status in (Status.TIMEOUT, Status.CANCELLED) and stop.reason() is not None:
+                if (
+                    report.status in (Status.TIMEOUT, Status.CANCELLED)
+                    and stop.reason() is not None
+                ):
                     solve_ms += build_ms
-                    return result(report.status, _empty(world), solve_ms, post_ms, f"roadmap build stopped: {report.stop_reason}")
+                    return result(
+                        report.status,
+                        _empty(world),
+                        solve_ms,
+                        post_ms,
+                        f"roadmap build stopped: {report.stop_reason}",
+                    )
             tq = time.perf_counter()
             raw = planner.query(start, goal, rng, stop)
             query_ms = (query_ms or 0.0) + (time.perf_counter() - tq) * 1000
@@ -138,7 +152,8 @@ def solve(
         endpoints_ok = np.allclose(path[0], start) and np.allclose(path[-1], goal)
         candidates = [shortcut(world, path, rng), path] if simplify else [path]
         chosen = next(
-            (c for c in candidates if endpoints_ok and world.check_path_dense(c, DENSE_FACTOR)), None
+            (c for c in candidates if endpoints_ok and world.check_path_dense(c, DENSE_FACTOR)),
+            None,
         )
         post_ms += (time.perf_counter() - tp) * 1000
         if chosen is not None:

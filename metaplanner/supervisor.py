@@ -149,14 +149,18 @@ class _Slot:
 WorkerFactory = Callable[[int, int, dict[str, Any], Callable, Callable], Any]
 
 
-def local_worker_factory(slot: int, generation: int, init: dict[str, Any], on_message: Callable, on_death: Callable) -> Any:
+def local_worker_factory(
+    slot: int, generation: int, init: dict[str, Any], on_message: Callable, on_death: Callable
+) -> Any:
     from metaplanner.pool import LocalWorker
 
     return LocalWorker(slot, generation, init, on_message, on_death)
 
 
 class Supervisor:
-    def __init__(self, config: SupervisorConfig, worker_factory: WorkerFactory = local_worker_factory) -> None:
+    def __init__(
+        self, config: SupervisorConfig, worker_factory: WorkerFactory = local_worker_factory
+    ) -> None:
         self.config = config
         self.scenario = app.scenario(config.scenario)
         self.scene = self.scenario.scene()
@@ -179,19 +183,38 @@ class Supervisor:
         self._jobs: dict[str, _JobRun] = {}
         self._ids = itertools.count(1)
         self._rids = itertools.count(1)
-        self.roadmap_info: dict[str, Any] = {"vertices": 0, "edges": 0, "components": 0, "ready": False}
+        self.roadmap_info: dict[str, Any] = {
+            "vertices": 0,
+            "edges": 0,
+            "components": 0,
+            "ready": False,
+        }
         self.roadmap_params: dict[str, Any] = dict(config.roadmap_params)
         self.tuner: PrmTuner | None = None
         if config.roadmap_arm and config.tune_prm:
             defaults = registry.get(config.roadmap_arm).params(self.roadmap_params).as_dict()
-            tunable = {k: defaults[k] for k in ("initial_states", "max_conn_numb", "max_conn_dist") if k in defaults}
+            tunable = {
+                k: defaults[k]
+                for k in ("initial_states", "max_conn_numb", "max_conn_dist")
+                if k in defaults
+            }
             bounds = {
                 "initial_states": (20, 5000),
                 "max_conn_numb": (3, 30),
-                "max_conn_dist": (max(1.0, tunable.get("max_conn_dist", 1.0) / 4), tunable.get("max_conn_dist", 1.0) * 4),
+                "max_conn_dist": (
+                    max(1.0, tunable.get("max_conn_dist", 1.0) / 4),
+                    tunable.get("max_conn_dist", 1.0) * 4,
+                ),
             }
             self.tuner = PrmTuner(tunable, {k: bounds[k] for k in tunable})
-        self.counters = {"queries": 0, "replies": 0, "errors": 0, "respawns": 0, "rejected_paths": 0, "races": 0}
+        self.counters = {
+            "queries": 0,
+            "replies": 0,
+            "errors": 0,
+            "respawns": 0,
+            "rejected_paths": 0,
+            "races": 0,
+        }
         self.cancel_latency_ms: deque[float] = deque(maxlen=10_000)
         self.overhead_ms: deque[float] = deque(maxlen=10_000)
         self.worker_deaths: list[dict[str, Any]] = []
@@ -276,7 +299,9 @@ class Supervisor:
         s.ready = False
         s.running = None
         s.queued = []
-        s.worker = self._factory(slot, s.generation, self._init_message(), self._on_worker_message, self._on_worker_death)
+        s.worker = self._factory(
+            slot, s.generation, self._init_message(), self._on_worker_message, self._on_worker_death
+        )
 
     def _on_worker_message(self, slot: int, generation: int, msg: dict[str, Any]) -> None:
         self._events.put(("worker", slot, generation, msg, time.perf_counter()))
@@ -328,7 +353,11 @@ class Supervisor:
         except SceneError as e:
             fut.set_exception(e)
             return
-        msg = {"type": "scene", "mutations": [mutation_to_data(m) for m in muts], "version": version}
+        msg = {
+            "type": "scene",
+            "mutations": [mutation_to_data(m) for m in muts],
+            "version": version,
+        }
         for s in self._slots:
             if s.worker is not None:
                 s.worker.send(msg)
@@ -365,11 +394,21 @@ class Supervisor:
         else:  # it died while starting: back off, so a broken setup does not spin
             s.startup_failures += 1
             delay = min(_MAX_BACKOFF_S, 0.1 * 2**s.startup_failures)
-            log.error("worker %d died while starting (%d in a row): %s; retrying in %.1f s", slot, s.startup_failures, reason, delay)
+            log.error(
+                "worker %d died while starting (%d in a row): %s; retrying in %.1f s",
+                slot,
+                s.startup_failures,
+                reason,
+                delay,
+            )
             s.worker, s.running, s.queued, s.respawn_at = None, None, [], time.monotonic() + delay
         for run in lost:
             self._jobs.pop(run.job_id, None)
-            self._finish_job(run, {"status": Status.INTERNAL_ERROR.value, "message": f"worker died: {reason}"}, time.perf_counter())
+            self._finish_job(
+                run,
+                {"status": Status.INTERNAL_ERROR.value, "message": f"worker died: {reason}"},
+                time.perf_counter(),
+            )
 
     # -- races -----------------------------------------------------------------------------
     def _policy(self, name: str | None) -> Any:
@@ -386,15 +425,48 @@ class Supervisor:
             self._reply(fut, PlanReply(bad[0], [], None, 0.0, self.scene.version, req.id, bad[1]))
             return
         if not (req.deadline_ms > 0):
-            self._reply(fut, PlanReply(Status.INVALID_REQUEST, [], None, 0.0, self.scene.version, req.id, "deadline_ms must be > 0"))
+            self._reply(
+                fut,
+                PlanReply(
+                    Status.INVALID_REQUEST,
+                    [],
+                    None,
+                    0.0,
+                    self.scene.version,
+                    req.id,
+                    "deadline_ms must be > 0",
+                ),
+            )
             return
         try:
             policy = self._policy(req.policy)
         except ValueError as e:
-            self._reply(fut, PlanReply(Status.INVALID_REQUEST, [], None, 0.0, self.scene.version, req.id, f"policy: {e}"))
+            self._reply(
+                fut,
+                PlanReply(
+                    Status.INVALID_REQUEST,
+                    [],
+                    None,
+                    0.0,
+                    self.scene.version,
+                    req.id,
+                    f"policy: {e}",
+                ),
+            )
             return
         if not self._live_slots():
-            self._reply(fut, PlanReply(Status.INTERNAL_ERROR, [], None, 0.0, self.scene.version, req.id, "no worker is running (see the log)"))
+            self._reply(
+                fut,
+                PlanReply(
+                    Status.INTERNAL_ERROR,
+                    [],
+                    None,
+                    0.0,
+                    self.scene.version,
+                    req.id,
+                    "no worker is running (see the log)",
+                ),
+            )
             return
         alloc = AllocationRequest(
             cores=len(self._live_slots()),
@@ -404,7 +476,9 @@ class Supervisor:
             roadmap_arm=self.config.roadmap_arm,
             roadmap_ready=bool(self.roadmap_info.get("ready")),
         )
-        race = _Race(next(self._rids), req, fut, now, now + req.deadline_ms / 1000.0, alloc, policy.name)
+        race = _Race(
+            next(self._rids), req, fut, now, now + req.deadline_ms / 1000.0, alloc, policy.name
+        )
         self._race = race
         self.counters["races"] += 1
         self._run_round(race, policy)
@@ -419,19 +493,48 @@ class Supervisor:
             if job.kind == "roadmap_grow":
                 if s.running is None or s.running.job.kind != "roadmap_grow":
                     self._cancel_slot(slot)
-                    self._send_job(slot, job, None, {"budget_ms": self.config.grow_chunk_ms, "samples": self.config.grow_samples})
+                    self._send_job(
+                        slot,
+                        job,
+                        None,
+                        {
+                            "budget_ms": self.config.grow_chunk_ms,
+                            "samples": self.config.grow_samples,
+                        },
+                    )
                 continue
             self._cancel_slot(slot)
-            payload = {"start": list(race.req.start), "goal": list(race.req.goal), "budget_ms": remaining_ms, "seed": int(self._rng.integers(2**31))}
+            payload = {
+                "start": list(race.req.start),
+                "goal": list(race.req.goal),
+                "budget_ms": remaining_ms,
+                "seed": int(self._rng.integers(2**31)),
+            }
             run = self._send_job(slot, job, race, payload)
             race.jobs[run.job_id] = run
             race.tried.append({"arm": str(job), "worker": slot})
         live = self._live_slots()
-        if not race.jobs and live:  # the policy ran nothing that answers the query: fall back to an arm
-            job = Job("solve", self.config.arms[0]) if self.config.arms else Job("roadmap_query", self.config.roadmap_arm or "")
+        if (
+            not race.jobs and live
+        ):  # the policy ran nothing that answers the query: fall back to an arm
+            job = (
+                Job("solve", self.config.arms[0])
+                if self.config.arms
+                else Job("roadmap_query", self.config.roadmap_arm or "")
+            )
             slot = next((i for i in live if i != ROADMAP_SLOT), live[0])
             self._cancel_slot(slot)
-            run = self._send_job(slot, job, race, {"start": list(race.req.start), "goal": list(race.req.goal), "budget_ms": remaining_ms, "seed": int(self._rng.integers(2**31))})
+            run = self._send_job(
+                slot,
+                job,
+                race,
+                {
+                    "start": list(race.req.start),
+                    "goal": list(race.req.goal),
+                    "budget_ms": remaining_ms,
+                    "seed": int(self._rng.integers(2**31)),
+                },
+            )
             race.jobs[run.job_id] = run
             race.tried.append({"arm": str(job), "worker": slot})
 
@@ -444,7 +547,11 @@ class Supervisor:
         if roadmap_jobs and ROADMAP_SLOT in free:
             out.append((ROADMAP_SLOT, roadmap_jobs[0]))
             free.remove(ROADMAP_SLOT)
-            solves += [Job("solve", self.config.arms[0])] * (len(roadmap_jobs) - 1) if self.config.arms else []
+            solves += (
+                [Job("solve", self.config.arms[0])] * (len(roadmap_jobs) - 1)
+                if self.config.arms
+                else []
+            )
         for slot, job in zip(free, solves, strict=False):
             out.append((slot, job))
         return out
@@ -452,10 +559,23 @@ class Supervisor:
     def _live_slots(self) -> list[int]:
         return [i for i, s in enumerate(self._slots) if s.worker is not None]
 
-    def _send_job(self, slot: int, job: Job, race: _Race | None, payload: dict[str, Any], kind: str | None = None) -> _JobRun:
+    def _send_job(
+        self,
+        slot: int,
+        job: Job,
+        race: _Race | None,
+        payload: dict[str, Any],
+        kind: str | None = None,
+    ) -> _JobRun:
         s = self._slots[slot]
         run = _JobRun(f"j{next(self._ids)}", slot, s.generation, job, race, time.perf_counter())
-        run.msg = {"type": "job", "job": run.job_id, "kind": kind or job.kind, "arm": job.arm, **payload}
+        run.msg = {
+            "type": "job",
+            "job": run.job_id,
+            "kind": kind or job.kind,
+            "arm": job.arm,
+            **payload,
+        }
         self._jobs[run.job_id] = run
         if s.running is None:
             s.running = run
@@ -500,29 +620,54 @@ class Supervisor:
         status = Status(msg.get("status", "internal_error"))
         if run.cancel_at is not None and status == Status.CANCELLED:
             self.cancel_latency_ms.append((received - run.cancel_at) * 1000.0)
-        if run.job.kind == "roadmap_grow" or run.job.kind == "roadmap_query":
-            if "vertices" in msg:
-                self.roadmap_info = {k: msg[k] for k in ("vertices", "edges", "components", "ready", "memory_bytes", "params") if k in msg}
+        if run.job.kind in ("roadmap_grow", "roadmap_query") and "vertices" in msg:
+            keys = ("vertices", "edges", "components", "ready", "memory_bytes", "params")
+            self.roadmap_info = {k: msg[k] for k in keys if k in msg}
         race = run.race
         if race is None:
             return
-        duration = float(msg.get("total_time_ms") or msg.get("worker_ms") or (received - run.sent_at) * 1000.0)
-        if run.job.kind == "roadmap_query" and self.tuner is not None and status != Status.CANCELLED:
-            change = self.tuner.observe(QueryOutcome(status == Status.SOLVED, float(msg.get("query_time_ms") or duration), int(self.roadmap_info.get("vertices", 0))))
+        duration = float(
+            msg.get("total_time_ms") or msg.get("worker_ms") or (received - run.sent_at) * 1000.0
+        )
+        if (
+            run.job.kind == "roadmap_query"
+            and self.tuner is not None
+            and status != Status.CANCELLED
+        ):
+            change = self.tuner.observe(
+                QueryOutcome(
+                    status == Status.SOLVED,
+                    float(msg.get("query_time_ms") or duration),
+                    int(self.roadmap_info.get("vertices", 0)),
+                )
+            )
             if change is not None:
                 self._retune(change.new)
-        entry = {"arm": str(run.job), "worker": run.slot, "status": status.value, "time_ms": round(duration, 3)}
+        entry = {
+            "arm": str(run.job),
+            "worker": run.slot,
+            "status": status.value,
+            "time_ms": round(duration, 3),
+        }
         for t in race.tried:
             if t.get("job") == run.job_id:
                 t.update(entry)
         if race.done:
-            race.outcomes.append(JobOutcome(run.job, duration, "cancelled" if status == Status.CANCELLED else _outcome(status)))
+            race.outcomes.append(
+                JobOutcome(
+                    run.job,
+                    duration,
+                    "cancelled" if status == Status.CANCELLED else _outcome(status),
+                )
+            )
             self._maybe_record(race)
             return
         if status == Status.SOLVED:
             path = np.asarray(msg.get("path") or [], dtype=float)
             version = int(msg.get("scene_version", -1))
-            if version != self.scene.version and not self.world.check_path_dense(path, DENSE_FACTOR):
+            if version != self.scene.version and not self.world.check_path_dense(
+                path, DENSE_FACTOR
+            ):
                 self.counters["rejected_paths"] += 1
                 race.outcomes.append(JobOutcome(run.job, duration, "failed"))
                 race.jobs.pop(run.job_id, None)
@@ -538,7 +683,17 @@ class Supervisor:
             self.overhead_ms.append(overhead)
             self._reply(
                 race.future,
-                PlanReply(Status.SOLVED, path.tolist(), str(run.job), total, self.scene.version, race.req.id, None, tuple(race.tried), overhead),
+                PlanReply(
+                    Status.SOLVED,
+                    path.tolist(),
+                    str(run.job),
+                    total,
+                    self.scene.version,
+                    race.req.id,
+                    None,
+                    tuple(race.tried),
+                    overhead,
+                ),
             )
             self._race = None
             self._maybe_record(race)
@@ -562,7 +717,16 @@ class Supervisor:
         elapsed = (time.perf_counter() - race.started) * 1000.0
         self._reply(
             race.future,
-            PlanReply(Status.TIMEOUT, [], None, elapsed, self.scene.version, race.req.id, f"no path within {race.req.deadline_ms:.0f} ms", tuple(race.tried)),
+            PlanReply(
+                Status.TIMEOUT,
+                [],
+                None,
+                elapsed,
+                self.scene.version,
+                race.req.id,
+                f"no path within {race.req.deadline_ms:.0f} ms",
+                tuple(race.tried),
+            ),
         )
         self._race = None
         self._maybe_record(race)
@@ -590,11 +754,22 @@ class Supervisor:
         if self._race is None and self.config.roadmap_arm:
             s = self._slots[ROADMAP_SLOT]
             if s.ready and s.running is None and not s.queued and self._roadmap_wants_work():
-                self._send_job(ROADMAP_SLOT, Job("roadmap_grow", self.config.roadmap_arm), None, {"budget_ms": self.config.grow_chunk_ms, "samples": self.config.grow_samples, "seed": int(self._rng.integers(2**31))})
+                self._send_job(
+                    ROADMAP_SLOT,
+                    Job("roadmap_grow", self.config.roadmap_arm),
+                    None,
+                    {
+                        "budget_ms": self.config.grow_chunk_ms,
+                        "samples": self.config.grow_samples,
+                        "seed": int(self._rng.integers(2**31)),
+                    },
+                )
 
     def _roadmap_wants_work(self) -> bool:
         info = self.roadmap_info
-        return not info.get("ready") or int(info.get("vertices", 0)) < self.config.max_roadmap_vertices
+        return (
+            not info.get("ready") or int(info.get("vertices", 0)) < self.config.max_roadmap_vertices
+        )
 
     def _retune(self, params: dict[str, Any]) -> None:
         """Send the tuner's new PRM parameters to the roadmap's worker (it keeps its map)."""
@@ -614,7 +789,18 @@ class Supervisor:
             self._timeout(self._race)
         while self._pending:
             req, fut = self._pending.popleft()
-            self._reply(fut, PlanReply(Status.INTERNAL_ERROR, [], None, 0.0, self.scene.version, req.id, "the supervisor is shutting down"))
+            self._reply(
+                fut,
+                PlanReply(
+                    Status.INTERNAL_ERROR,
+                    [],
+                    None,
+                    0.0,
+                    self.scene.version,
+                    req.id,
+                    "the supervisor is shutting down",
+                ),
+            )
 
     def _snapshot(self) -> dict[str, Any]:
         return {
@@ -623,7 +809,15 @@ class Supervisor:
             "prm_params": dict(self.roadmap_params),
             "prm_tuning": [c.as_dict() for c in self.tuner.history] if self.tuner else [],
             "counters": dict(self.counters),
-            "workers": [{"slot": i, "ready": s.ready, "busy": s.running is not None, "pid": s.worker.pid if s.worker else None} for i, s in enumerate(self._slots)],
+            "workers": [
+                {
+                    "slot": i,
+                    "ready": s.ready,
+                    "busy": s.running is not None,
+                    "pid": s.worker.pid if s.worker else None,
+                }
+                for i, s in enumerate(self._slots)
+            ],
             "policy": self.default_policy.name,
             "scene_version": self.scene.version,
         }

@@ -11,6 +11,7 @@ the GIL within a fraction of a millisecond (library notes: ~1 ms cancel latency 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import queue
@@ -23,7 +24,13 @@ from typing import Any, Protocol
 import numpy as np
 
 from metaplanner.cancel import CancelToken, Stop
-from metaplanner.protocol import decode, encode, finite_or_none, mutation_from_data, obstacle_from_data
+from metaplanner.protocol import (
+    decode,
+    encode,
+    finite_or_none,
+    mutation_from_data,
+    obstacle_from_data,
+)
 from metaplanner.results import Status
 
 log = logging.getLogger(__name__)
@@ -94,7 +101,12 @@ class WorkerState:
             self.pending_repair = True
         expected = msg.get("version")
         if expected is not None and int(expected) != self.scene.version:
-            log.error("worker %d: scene version %d, supervisor expected %s", self.index, self.scene.version, expected)
+            log.error(
+                "worker %d: scene version %d, supervisor expected %s",
+                self.index,
+                self.scene.version,
+                expected,
+            )
         return {"type": "scene_applied", "version": self.scene.version, "marked": list(marked)}
 
     # -- jobs ------------------------------------------------------------------------------
@@ -133,13 +145,20 @@ class WorkerState:
         out["worker_ms"] = (time.perf_counter() - t0) * 1000
         return out
 
-    def _solve(self, job: dict[str, Any], token: CancelToken, roadmap: bool = False) -> dict[str, Any]:
+    def _solve(
+        self, job: dict[str, Any], token: CancelToken, roadmap: bool = False
+    ) -> dict[str, Any]:
         from metaplanner.solving import solve
 
         planner = self._roadmap() if roadmap else None
         spec = self.registry.get(self.roadmap_arm if roadmap else str(job["arm"]))
         if roadmap and (not planner.built or self.pending_repair):
-            return {"status": Status.INFEASIBLE.value, "arm": spec.name, "message": "roadmap not ready", **self.roadmap_info()}
+            return {
+                "status": Status.INFEASIBLE.value,
+                "arm": spec.name,
+                "message": "roadmap not ready",
+                **self.roadmap_info(),
+            }
         r = solve(
             self.world,
             spec,
@@ -164,7 +183,12 @@ class WorkerState:
         if self.pending_repair:
             rep = rm.recheck(stop=stop)
             self.pending_repair = not rep.complete
-            info = {"stage": "repair", "repair_ms": rep.recheck_time_ms, "vertices_dropped": rep.vertices_dropped, "edges_dropped": rep.edges_dropped}
+            info = {
+                "stage": "repair",
+                "repair_ms": rep.recheck_time_ms,
+                "vertices_dropped": rep.vertices_dropped,
+                "edges_dropped": rep.edges_dropped,
+            }
             status = Status.SOLVED if rep.complete else (stop.reason() or Status.TIMEOUT)
         elif not rm.built:
             report = rm.resume(rng, stop) if self.roadmap_started else rm.build(rng, stop)
@@ -234,7 +258,14 @@ def serve(channel: Channel, init: dict[str, Any]) -> None:
         send({"type": "fatal", "message": f"{type(e).__name__}: {e}"})
         return
     threading.Thread(target=listen, name="worker-listener", daemon=True).start()
-    send({"type": "ready", "pid": os.getpid(), "worker": state.index, "scene_version": state.scene.version})
+    send(
+        {
+            "type": "ready",
+            "pid": os.getpid(),
+            "worker": state.index,
+            "scene_version": state.scene.version,
+        }
+    )
     while True:
         msg = inbox.get()
         if msg is None or msg.get("type") == "shutdown":
@@ -264,7 +295,10 @@ def serve(channel: Channel, init: dict[str, Any]) -> None:
                 reply = state.run(msg, token)
             except Exception as e:
                 log.error("worker job %s failed: %s", job_id, traceback.format_exc())
-                reply = {"status": Status.INTERNAL_ERROR.value, "message": f"{type(e).__name__}: {e}"}
+                reply = {
+                    "status": Status.INTERNAL_ERROR.value,
+                    "message": f"{type(e).__name__}: {e}",
+                }
             finally:
                 with lock:
                     running.pop(job_id, None)
@@ -273,11 +307,11 @@ def serve(channel: Channel, init: dict[str, Any]) -> None:
 
 def process_main(conn: Any, init_bytes: bytes) -> None:
     """Entry point of a local worker process (multiprocessing, spawn)."""
-    logging.basicConfig(level=logging.WARNING, format=f"%(levelname)s worker[{os.getpid()}] %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.WARNING, format=f"%(levelname)s worker[{os.getpid()}] %(name)s: %(message)s"
+    )
     try:
         serve(conn, decode(init_bytes))
     finally:
-        try:
+        with contextlib.suppress(OSError):
             conn.close()
-        except OSError:
-            pass

@@ -3,25 +3,38 @@ path collides with the scene it is labelled with."""
 
 from __future__ import annotations
 
+import itertools
+
 import fcl
 import numpy as np
 import pytest
 
 from adapters.fcl_world import fcl_geometry
 from metaplanner import app
-from metaplanner.robot import Robot
 from metaplanner.geometry import Pose, Shape
+from metaplanner.robot import Robot
 from metaplanner.scene import Mutation, MutationOp, Scene
 
 
-def independent_collisions(robot: Robot, scene: Scene, path: np.ndarray, factor: float = 2.0) -> list[int]:
+def independent_collisions(
+    robot: Robot, scene: Scene, path: np.ndarray, factor: float = 2.0
+) -> list[int]:
     """Indices of interpolated states (every joint moving at most resolution / factor per step,
     linear interpolation written here, not the project's) that touch an obstacle, checked
     pairwise with plain fcl.collide: no manager, no bounding-sphere pass, no SamPP skipping."""
-    obstacles = [fcl.CollisionObject(fcl_geometry(o.shape), fcl.Transform(o.pose.rotation(), np.array(o.pose.position))) for o in scene.obstacles()]
-    geoms = [(i, g.pose.matrix(), fcl.CollisionObject(fcl_geometry(g.shape), fcl.Transform())) for i, part in enumerate(robot.parts) for g in part.geometry]
+    obstacles = [
+        fcl.CollisionObject(
+            fcl_geometry(o.shape), fcl.Transform(o.pose.rotation(), np.array(o.pose.position))
+        )
+        for o in scene.obstacles()
+    ]
+    geoms = [
+        (i, g.pose.matrix(), fcl.CollisionObject(fcl_geometry(g.shape), fcl.Transform()))
+        for i, part in enumerate(robot.parts)
+        for g in part.geometry
+    ]
     states = [path[0]]
-    for a, b in zip(path[:-1], path[1:], strict=True):
+    for a, b in itertools.pairwise(path):
         n = int(np.ceil(np.max(np.abs(b - a) / (robot.resolutions / factor)))) or 1
         states.extend(a + (b - a) * (k / n) for k in range(1, n + 1))
     bad = []
@@ -69,6 +82,10 @@ def trapped_scene(sc) -> Scene:
             for t in np.linspace(0.15, 0.95, 6):
                 for sgn in (-1.0, 1.0):
                     c = p0 + t * (p1 - p0) + sgn * side * (shape.radius + r + 0.002)
-                    scene.apply(Mutation(MutationOp.UPSERT, f"trap{k}", Shape("sphere", radius=r), Pose(tuple(c))))
+                    scene.apply(
+                        Mutation(
+                            MutationOp.UPSERT, f"trap{k}", Shape("sphere", radius=r), Pose(tuple(c))
+                        )
+                    )
                     k += 1
     return scene

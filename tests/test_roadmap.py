@@ -463,24 +463,6 @@ class _Fixed:
         return self.states.copy()
 
 
-def test_a_motion_valid_one_way_only_is_never_used():
-    # 7 fine steps at stride 2: a -> b checks steps 2, 4, 6, 7, b -> a checks 5, 3, 1, 0,
-    # so a thin wall at step 3 is seen only from b
-    metric = Metric(np.ones(2), np.full(2, 0.01), np.zeros(2, dtype=bool), -np.ones(2), np.ones(2))
-    world = _WallWorld(metric, 0.026, 0.034)
-    a, b = np.array([0.0, 0.0]), np.array([0.07, 0.0])
-    assert world.check_motion(a, b) and not world.check_motion(b, a)
-    p = PrmParams(max_conn_dist=10.0, initial_states=2, max_samp_numb=2)
-    rm = Roadmap(world, p)
-    assert rm.build(_Fixed([a, b]), Stop(5.0)).status == Status.SOLVED
-    assert rm.vertex_count == 2 and rm.edge_count == 0  # an edge is travelled both ways
-    single = Roadmap(world, p.with_overrides({"initial_states": 1, "max_samp_numb": 1}))
-    single.build(_Fixed([a]), Stop(5.0))
-    assert single.query(b, a, None, Stop(5.0)).status == Status.INFEASIBLE  # b -> a blocked
-    r = single.query(a, b, None, Stop(5.0))
-    assert r.status == Status.SOLVED and np.array_equal(r.path, [a, b])
-
-
 def test_wrapping_joints_connect_across_pi():
     w = np.array([1.0, 1.0])
     metric = Metric(

@@ -17,9 +17,16 @@ def test_mutations_bump_the_version_and_apply_atomically():
     s.apply(Mutation(MutationOp.MOVE, "a", pose=Pose((2.0, 0.0, 0.0))))
     assert s.version == 1 and s.get("a").pose.position == (2.0, 0.0, 0.0)
     with pytest.raises(SceneError):
-        s.apply([Mutation(MutationOp.UPSERT, "b", sphere(0.2), Pose()), Mutation(MutationOp.REMOVE, "zz")])
+        s.apply(
+            [
+                Mutation(MutationOp.UPSERT, "b", sphere(0.2), Pose()),
+                Mutation(MutationOp.REMOVE, "zz"),
+            ]
+        )
     assert "b" not in s and s.version == 1  # nothing of the failed batch applied
-    s.apply([Mutation(MutationOp.UPSERT, "b", sphere(0.2), Pose()), Mutation(MutationOp.REMOVE, "a")])
+    s.apply(
+        [Mutation(MutationOp.UPSERT, "b", sphere(0.2), Pose()), Mutation(MutationOp.REMOVE, "a")]
+    )
     assert s.version == 3 and [o.id for o in s.obstacles()] == ["b"]
     s.apply(Mutation(MutationOp.CLEAR))
     assert len(s) == 0 and s.version == 4
@@ -49,7 +56,14 @@ def test_bounding_sphere_pass_agrees_with_plain_fcl(planar, count):
     scene = planar.scene()
     rng = np.random.default_rng(3)
     for k in range(count):
-        scene.apply(Mutation(MutationOp.UPSERT, f"x{k}", sphere(float(rng.uniform(0.02, 0.08))), Pose(tuple(rng.uniform(-2.5, 2.5, 3) * [1, 1, 0.02]))))
+        scene.apply(
+            Mutation(
+                MutationOp.UPSERT,
+                f"x{k}",
+                sphere(float(rng.uniform(0.02, 0.08))),
+                Pose(tuple(rng.uniform(-2.5, 2.5, 3) * [1, 1, 0.02])),
+            )
+        )
     w = CollisionWorld(planar.robot, scene)
     q = rng.uniform(planar.robot.lower, planar.robot.upper, (300, 2))
     ok = w.validity(q, stop_at_first=False)
