@@ -139,6 +139,55 @@ def _add_bench_checks(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench_checks)
 
 
+def cmd_race_bench(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from metaplanner.race_bench import DEFAULT_POLICIES, plot, print_report, race_bench, write_json
+    from metaplanner.scenario import builtin_names
+
+    if args.suite == "paper":
+        from metaplanner import app
+
+        scenarios = [n for n in builtin_names() if "paper_table" in app.scenario(n).bench]
+    else:
+        scenarios = args.scenarios or ["planar-2link-spheres"]
+    result = race_bench(
+        scenarios,
+        tuple(args.policy) if args.policy else DEFAULT_POLICIES,
+        queries=args.queries,
+        deadline_ms=args.deadline_ms,
+        seed=args.seed,
+        workers=args.workers,
+        single_arms=bool(args.plot),
+    )
+    print_report(result)
+    if args.json:
+        write_json(result, Path(args.json))
+    if args.plot:
+        plot(result, Path(args.plot))
+    return 0
+
+
+def _add_race_bench(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "race-bench", help="the supervisor with real workers: policies against the baseline"
+    )
+    p.add_argument(
+        "scenarios", nargs="*", help="scenario names or files (default: planar-2link-spheres)"
+    )
+    p.add_argument("--suite", choices=["paper"], help="every scenario with a paper table")
+    p.add_argument(
+        "--policy", action="append", help="a policy (repeatable); default: all the standard ones"
+    )
+    p.add_argument("--queries", type=int, default=40)
+    p.add_argument("--deadline-ms", type=float, default=1000.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--json", help="write the figures as JSON")
+    p.add_argument("--plot", help="draw P(path within t) per policy beside equation 2 (PNG)")
+    p.set_defaults(func=cmd_race_bench)
+
+
 def _add_solve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("solve", help="one in-process solve of a scenario with one arm")
     p.add_argument("scenario", help="a scenario file or the name of a built-in scenario")
@@ -172,6 +221,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_arms,
     _add_scenarios,
     _add_bench_checks,
+    _add_race_bench,
 ]
 
 
