@@ -218,6 +218,7 @@ class Supervisor:
         self.cancel_latency_ms: deque[float] = deque(maxlen=10_000)
         self.overhead_ms: deque[float] = deque(maxlen=10_000)
         self.worker_deaths: list[dict[str, Any]] = []
+        self._observers: list[Callable[[dict[str, Any]], None]] = []
         self._stopped = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="supervisor", daemon=True)
         self._started = False
@@ -260,6 +261,22 @@ class Supervisor:
 
     def snapshot(self) -> dict[str, Any]:
         return self.call(self._snapshot).result(timeout=10)
+
+    def observe(self, fn: Callable[[dict[str, Any]], None]) -> None:
+        """Call fn with a plain-data event dict for every race start, job end, race end,
+        roadmap report and scene change (on the supervisor thread: keep it quick). Observers
+        only watch; what they do never feeds back into planning (the dashboard is one)."""
+        self._observers.append(fn)
+
+    def _emit(self, event: str, **data: Any) -> None:
+        if not self._observers:
+            return
+        ev = {"event": event, "t": time.time(), **data}
+        for fn in self._observers:
+            try:
+                fn(ev)
+            except Exception:
+                log.exception("supervisor: observer failed on %s", event)
 
     def worker_pids(self) -> list[int | None]:
         return [s.worker.pid if s.worker is not None else None for s in self._slots]
@@ -364,6 +381,7 @@ class Supervisor:
         if self.config.roadmap_arm:
             self.roadmap_info = {**self.roadmap_info, "ready": False}  # until its repair reports
         fut.set_result(version)
+        self._emit("scene", version=version, mutations=msg["mutations"])
 
     def _ev_worker(self, slot: int, generation: int, msg: dict[str, Any], received: float) -> None:
         s = self._slots[slot]
@@ -482,6 +500,16 @@ class Supervisor:
         self._race = race
         self.counters["races"] += 1
         self._run_round(race, policy)
+        self._emit(
+            "race_start",
+            race=race.rid,
+            id=req.id,
+            start=list(req.start),
+            goal=list(req.goal),
+            deadline_ms=req.deadline_ms,
+            policy=policy.name,
+            jobs=[{"job": r.job_id, "worker": r.slot, "arm": str(r.job)} for r in race.jobs.values()],
+        )
 
     def _run_round(self, race: _Race, policy: Any) -> None:
         race.rounds += 1
@@ -624,6 +652,18 @@ class Supervisor:
             keys = ("vertices", "edges", "components", "ready", "memory_bytes", "params")
             self.roadmap_info = {k: msg[k] for k in keys if k in msg}
         race = run.race
+        self._emit(
+            "job_end",
+            job=run.job_id,
+            worker=run.slot,
+            arm=str(run.job),
+            kind=run.job.kind,
+            race=race.rid if race else None,
+            status=status.value,
+            started=run.sent_at,
+            ended=received,
+            roadmap=dict(self.roadmap_info) if run.job.kind != "solve" else None,
+        )
         if race is None:
             return
         duration = float(
@@ -778,6 +818,15 @@ class Supervisor:
         self._send_job(ROADMAP_SLOT, job, None, {"params": dict(params)}, kind="roadmap_retune")
 
     def _reply(self, fut: Future, reply: PlanReply) -> None:
+        self._emit(
+            "race_end",
+            id=reply.id,
+            status=reply.status.value,
+            planner=reply.planner,
+            time_ms=reply.time_ms,
+            path=reply.path,
+            scene_version=reply.scene_version,
+        )
         self.counters["replies"] += 1
         if reply.status not in (Status.SOLVED, Status.TIMEOUT):
             self.counters["errors"] += 1
