@@ -301,6 +301,25 @@ class CollisionWorld:
         self.motion_checks += 1
         return self.all_valid(self.metric.interpolate(a, b, self.metric.check_fractions(a, b)))
 
+    def check_motions(self, a: np.ndarray, b: np.ndarray, chunk: int = 8192) -> np.ndarray:
+        """Many straight motions a[i] -> b[i] at once (SamPP's rule, as check_motion): one
+        batched FK and bounding-sphere pass over all their check states. (M,) bool."""
+        a, b = np.atleast_2d(a), np.atleast_2d(b)
+        self.motion_checks += len(a)
+        fractions = [self.metric.check_fractions(x, y) for x, y in zip(a, b, strict=True)]
+        owner = np.repeat(np.arange(len(a)), [len(f) for f in fractions])
+        if len(owner) == 0:
+            return np.ones(len(a), dtype=bool)
+        f = np.concatenate(fractions)
+        states = self.metric.wrap(a[owner] + f[:, None] * self.metric.diff(a[owner], b[owner]))
+        ok = np.ones(len(a), dtype=bool)
+        for s0 in range(0, len(states), chunk):
+            sl = slice(s0, s0 + chunk)
+            valid = self.validity(states[sl], stop_at_first=False)
+            bad = owner[sl][~valid]
+            ok[bad] = False
+        return ok
+
     def check_path_dense(self, path: np.ndarray, factor: float = 2.0) -> bool:
         """Every state of the path and every step at resolution / factor between them, with no
         skipping: the re-validation a returned path must pass."""

@@ -188,6 +188,31 @@ def _add_race_bench(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_race_bench)
 
 
+def cmd_bench_repair(args: argparse.Namespace) -> int:
+    from metaplanner.bench_checks import print_rows
+    from metaplanner.bench_repair import repair_vs_rebuild
+
+    rows = repair_vs_rebuild(args.scenario, args.planner, args.vertices, args.moves, args.seed)
+    if args.json:
+        print(json.dumps(rows, indent=2))
+    else:
+        print_rows(rows)
+    return 0
+
+
+def _add_bench_repair(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench-repair", help="roadmap repair after an obstacle moves, against a rebuild"
+    )
+    p.add_argument("scenario")
+    p.add_argument("--planner", default="PRM-vis", help="roadmap arm")
+    p.add_argument("--vertices", type=int, default=2000)
+    p.add_argument("--moves", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_bench_repair)
+
+
 def _add_solve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("solve", help="one in-process solve of a scenario with one arm")
     p.add_argument("scenario", help="a scenario file or the name of a built-in scenario")
@@ -222,6 +247,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_scenarios,
     _add_bench_checks,
     _add_race_bench,
+    _add_bench_repair,
 ]
 
 

@@ -56,6 +56,11 @@ _SEARCH_WIDENINGS = 3
 #: Vertex and edge states. UNKNOWN ones (marked by `invalidate`) are skipped by queries and
 #: by new connections until `recheck` settles them; invalid ones are deleted outright.
 UNKNOWN, VALID = np.int8(0), np.int8(1)
+#: Edges re-checked per batched call of world.check_motions during a repair (the stop is
+#: polled between batches).
+_RECHECK_BATCH = 512
+#: Initial-state pairs checked per batched call while connecting the initial states.
+_CONNECT_BATCH = 64
 
 
 @dataclass(frozen=True)
@@ -549,11 +554,15 @@ class Roadmap:
         while self._pair_pos < len(pairs):
             if (why := stop.reason()) is not None:
                 return why, "stopped while connecting the initial states"
-            u, v = divmod(int(pairs[self._pair_pos]), n)
-            self._pair_pos += 1
-            cost = metric.distance(V[u], V[v])
-            if cost > _SAME_STATE and cost <= self._radius and self._edge_ok(V[u], V[v]):
-                self._add_edge(u, v, cost)
+            batch = pairs[self._pair_pos : self._pair_pos + _CONNECT_BATCH]
+            self._pair_pos += len(batch)
+            u, v = np.divmod(batch, n)
+            cost = metric.distances(V[u], V[v]) if len(u) else np.zeros(0)
+            near = (cost > _SAME_STATE) & (cost <= self._radius)
+            u, v, cost = u[near], v[near], cost[near]
+            ok = self.world.check_motions(V[u], V[v]) if len(u) else np.zeros(0, dtype=bool)
+            for a, b, c in zip(u[ok].tolist(), v[ok].tolist(), cost[ok].tolist(), strict=True):
+                self._add_edge(a, b, c)
         self._pairs = np.zeros(0, dtype=np.int64)
         return None
 
@@ -610,23 +619,18 @@ class Roadmap:
         """Add a valid state and an edge to each of its k nearest vertices it can reach."""
         idx, dist = self._nearest(q, k)
         i = self._add_vertices(q[None, :], initial=False)
-        V = self._V
-        for j, d in zip(idx.tolist(), dist.tolist(), strict=True):
-            if d > _SAME_STATE and self._edge_ok(V[j], q):
+        keep = dist > _SAME_STATE
+        idx, dist = idx[keep], dist[keep]
+        if len(idx):  # all k candidate edges in one batched check
+            ok = self.world.check_motions(self._V[idx], np.broadcast_to(q, (len(idx), len(q))))
+            for j, d in zip(idx[ok].tolist(), dist[ok].tolist(), strict=True):
                 self._add_edge(j, i, d)
         return i
 
-    def _edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """A roadmap edge is travelled both ways, and SamPP's rule checks other interior
-        states from b than from a when its stride does not divide the steps: check a -> b,
-        then b -> a unless that checks the same states."""
-        check = self.world.check_motion
-        if not check(a, b):
-            return False
-        metric = self.world.metric
-        f, g = metric.check_fractions(a, b), metric.check_fractions(b, a)
-        same = len(f) == len(g) and np.allclose(f[:-1], 1.0 - g[-2::-1], rtol=0.0, atol=1e-12)
-        return same or check(b, a)
+    def _edge_ok(self, a: np.ndarray, b: np.ndarray, world: World | None = None) -> bool:
+        """A roadmap edge is travelled both ways; SamPP's checks (metric.check_fractions) are
+        the same states from either end, so one check covers both directions."""
+        return (world or self.world).check_motion(a, b)
 
     def _clean(self) -> int:
         """PrmCleanMapRate: delete valid vertices without any edge."""
@@ -817,10 +821,15 @@ class Roadmap:
         vertices: np.ndarray | None = None,
         edges: np.ndarray | None = None,
         stop: Stop | None = None,
+        world: World | None = None,
     ) -> RecheckReport:
         """Re-validate the given vertex and edge indices (default: every unknown one) with the
         world; what passes becomes valid, what fails is deleted with its edges (indices are
-        then renumbered, order kept). An edge is usable only when both ends are valid too."""
+        then renumbered, order kept). An edge is usable only when both ends are valid too.
+
+        `world` may be a probe holding only the obstacles that were added or moved since the
+        map was last valid: what was valid can only have become invalid through those."""
+        probe = world or self.world
         t0 = time.perf_counter()
         n, m = self._n, self._m
         vi = (
@@ -835,25 +844,23 @@ class Roadmap:
         )
         drop_v = np.zeros(n, dtype=bool)
         if len(vi):
-            ok = self.world.validity(self._V[vi], stop_at_first=False)
+            ok = probe.validity(self._V[vi], stop_at_first=False)
             self._vstate[vi[ok]] = VALID
             drop_v[vi[~ok]] = True
         drop_e = np.zeros(m, dtype=bool)
         V = self._V
         checked, complete = 0, True
-        for e in ei.tolist():
+        ei = ei[~(drop_v[self._eu[ei]] | drop_v[self._ev[ei]])]  # deleted with an end anyway
+        for c0 in range(0, len(ei), _RECHECK_BATCH):
             if stop is not None and stop.reason() is not None:
                 complete = False
                 break
-            u, v = int(self._eu[e]), int(self._ev[e])
-            if drop_v[u] or drop_v[v]:
-                continue  # deleted with its end
-            checked += 1
-            if self._edge_ok(V[u], V[v]):
-                self._es[e] = VALID
-            else:
-                self._es[e] = UNKNOWN
-                drop_e[e] = True
+            batch = ei[c0 : c0 + _RECHECK_BATCH]
+            ok = probe.check_motions(V[self._eu[batch]], V[self._ev[batch]])
+            checked += len(batch)
+            self._es[batch[ok]] = VALID
+            self._es[batch[~ok]] = UNKNOWN
+            drop_e[batch[~ok]] = True
         dropped_e = int(np.count_nonzero(drop_e | drop_v[self._eu[:m]] | drop_v[self._ev[:m]]))
         self._compact(~drop_v, ~drop_e, relabel=True)
         return RecheckReport(

@@ -68,27 +68,28 @@ class WorkerState:
         self.roadmap_started = False
         self._repair_bound: float | None = None
         self.pending_repair = False
+        self.changed_ids: set[str] = set()  # added or moved since the roadmap was last valid
 
     # -- scene -----------------------------------------------------------------------------
     def apply_scene(self, msg: dict[str, Any]) -> dict[str, Any]:
-        """Apply mutations in order; mark what the roadmap must re-check near them."""
+        """Apply mutations in order; mark what the roadmap must re-check. Only obstacles that
+        were added or moved can invalidate what was valid, so only their new poses count."""
         muts = [mutation_from_data(m) for m in msg["mutations"]]
-        spheres = []
-        for m in muts:  # old poses (before) and new poses (after) both matter
-            if m.id in self.scene:
-                spheres.append(self.world.bounding_sphere(self.scene.get(m.id)))
-        if any(m.op.value == "clear" for m in muts):
-            spheres.extend(self.world.bounding_sphere(o) for o in self.scene.obstacles())
         self.scene.apply(muts)
         for m in muts:
-            if m.id in self.scene:
-                spheres.append(self.world.bounding_sphere(self.scene.get(m.id)))
+            if m.op.value in ("upsert", "move"):
+                self.changed_ids.add(m.id)
+        changed = [self.scene.get(i) for i in sorted(self.changed_ids) if i in self.scene]
+        self.changed_ids = {o.id for o in changed}
         marked = (0, 0)
-        if self.roadmap is not None and self.roadmap.vertex_count:
+        if self.roadmap is not None and self.roadmap.vertex_count and changed:
             from metaplanner.repair import affected, displacement_bound
 
             if self._repair_bound is None:
                 self._repair_bound = displacement_bound(self.world)
+            spheres = [
+                self.world.bounding_sphere(o) for o in changed if o.id in {m.id for m in muts}
+            ]
             vm, em = affected(
                 self.world,
                 self.roadmap.vertices(),
@@ -108,6 +109,17 @@ class WorkerState:
                 expected,
             )
         return {"type": "scene_applied", "version": self.scene.version, "marked": list(marked)}
+
+    def _probe(self) -> Any:
+        """A collision world with only the changed obstacles: the roadmap's repair checks
+        against these alone."""
+        from metaplanner import app
+        from metaplanner.scene import Scene
+
+        return app.world_for(
+            self.scenario,
+            Scene([self.scene.get(i) for i in sorted(self.changed_ids) if i in self.scene]),
+        )
 
     # -- jobs ------------------------------------------------------------------------------
     def _roadmap(self) -> Any:
@@ -181,8 +193,10 @@ class WorkerState:
         rng = np.random.default_rng(int(job.get("seed", 0)))
         t0 = time.perf_counter()
         if self.pending_repair:
-            rep = rm.recheck(stop=stop)
+            rep = rm.recheck(stop=stop, world=self._probe())
             self.pending_repair = not rep.complete
+            if not self.pending_repair:
+                self.changed_ids.clear()
             info = {
                 "stage": "repair",
                 "repair_ms": rep.recheck_time_ms,

@@ -245,6 +245,11 @@ def test_cancel_from_another_thread_stops_the_build_promptly(walled):
                 started.set()
             return self._world.check_motion(a, b)
 
+        def check_motions(self, a, b):
+            if self._world.motion_checks >= 200:
+                started.set()
+            return self._world.check_motions(a, b)
+
     token = CancelToken()
     cancelled_at: list[float] = []
 
@@ -273,7 +278,7 @@ def test_an_interrupted_build_resumes_where_it_stopped(walled):
     token = CancelToken()
 
     class CancelsAt:
-        """Cancels the token inside the 150th motion check: a deterministic interruption."""
+        """Cancels the token at the 150th motion check: a deterministic interruption."""
 
         def __init__(self, world):
             self._world, self.calls = world, 0
@@ -286,6 +291,12 @@ def test_an_interrupted_build_resumes_where_it_stopped(walled):
             if self.calls == 150:
                 token.cancel()
             return self._world.check_motion(a, b)
+
+        def check_motions(self, a, b):
+            before, self.calls = self.calls, self.calls + len(a)
+            if before < 150 <= self.calls:
+                token.cancel()
+            return self._world.check_motions(a, b)
 
     rm = Roadmap(CancelsAt(walled), CLA.with_overrides({"map_rate_exam": 150}))
     first = rm.build(np.random.default_rng(4), Stop(30.0, token))
@@ -430,6 +441,9 @@ class _FreeWorld:
     def check_motion(self, a, b):
         self.motion_checks += 1
         return True
+
+    def check_motions(self, a, b):
+        return np.array([self.check_motion(x, y) for x, y in zip(a, b, strict=True)], dtype=bool)
 
 
 class _WallWorld(_FreeWorld):

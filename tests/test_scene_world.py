@@ -88,3 +88,16 @@ def test_counters_count(planar):
     w.reset_counters()
     w.validity(np.zeros((5, 2)), stop_at_first=False)
     assert w.state_checks == 5
+
+
+def test_batched_motion_checks_agree_with_single_ones(planar):
+    w = CollisionWorld(planar.robot, planar.scene())
+    rng = np.random.default_rng(5)
+    a = rng.uniform(planar.robot.lower, planar.robot.upper, (150, 2))
+    b = np.clip(a + rng.normal(0, 0.6, (150, 2)), planar.robot.lower, planar.robot.upper)
+    ok_a = w.validity(a, stop_at_first=False)
+    a, b = a[ok_a], b[ok_a]
+    batched = w.check_motions(a, b, chunk=97)  # chunk boundaries inside motions
+    single = np.array([w.check_motion(x, y) for x, y in zip(a, b, strict=True)])
+    assert (batched == single).all()
+    assert 0.1 < batched.mean() < 0.9
