@@ -9,6 +9,7 @@ planner is asked again from where it is now)."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import platform
@@ -70,7 +71,7 @@ def query_stream(sc: Scenario, n: int, seed: int) -> list[tuple[np.ndarray, np.n
             continue
         t = ((i // 2) % 10) / 10.0  # 0, 0.1 .. 0.9 of the way along the reference path
         seg = np.cumsum(
-            [0.0, *[world.metric.distance(a, b) for a, b in zip(ref[:-1], ref[1:], strict=True)]]
+            [0.0, *[world.metric.distance(a, b) for a, b in itertools.pairwise(ref)]]
         )
         target = t * seg[-1]
         k = int(np.clip(np.searchsorted(seg, target) - 1, 0, len(ref) - 2))
