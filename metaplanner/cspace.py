@@ -14,7 +14,9 @@ from metaplanner.robot import Robot
 class _World(Protocol):
     robot: Robot
 
-    def validity(self, q: np.ndarray, order: np.ndarray | None = None, stop_at_first: bool = True) -> np.ndarray: ...
+    def validity(
+        self, q: np.ndarray, order: np.ndarray | None = None, stop_at_first: bool = True
+    ) -> np.ndarray: ...
 
 
 Extent = tuple[float, float, float, float]
@@ -37,7 +39,12 @@ def cspace_grid(world: _World, resolution: int) -> tuple[np.ndarray, Extent]:
         raise ValueError(f"a C-space picture needs a 2-DOF robot; {robot.name!r} has {robot.dof}")
     if resolution < 2:
         raise ValueError(f"resolution must be >= 2, got {resolution}")
-    extent: Extent = (float(robot.lower[0]), float(robot.upper[0]), float(robot.lower[1]), float(robot.upper[1]))
+    extent: Extent = (
+        float(robot.lower[0]),
+        float(robot.upper[0]),
+        float(robot.lower[1]),
+        float(robot.upper[1]),
+    )
     a0, a1 = grid_axes(extent, resolution)
     grid = np.zeros((resolution, resolution), dtype=bool)
     for i, q1 in enumerate(a0):  # one batched validity call per grid row
@@ -49,7 +56,9 @@ def cspace_grid(world: _World, resolution: int) -> tuple[np.ndarray, Extent]:
 def free_components(grid: np.ndarray) -> tuple[np.ndarray, int]:
     """Label the connected free areas of a grid (8-connectivity): (labels, count), where
     labels is 0 on colliding cells and 1..count on free ones."""
-    labels, count = ndimage.label(np.asarray(grid, dtype=bool), structure=np.ones((3, 3), dtype=int))
+    labels, count = ndimage.label(
+        np.asarray(grid, dtype=bool), structure=np.ones((3, 3), dtype=int)
+    )
     return labels, int(count)
 
 

@@ -326,5 +326,6 @@ class Robot:
         return pairs
 
     def in_bounds(self, q: np.ndarray) -> bool:
+        """Within the joint limits (1e-12 tolerance). Hot: called for every single check."""
         q = np.asarray(q, dtype=float)
-        return bool(np.all(q >= self.lower - 1e-12) and np.all(q <= self.upper + 1e-12))
+        return bool(((q - self.lower) * (self.upper - q) >= -1e-12 * (1.0 + np.abs(q))).all())

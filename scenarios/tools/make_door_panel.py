@@ -55,7 +55,12 @@ def door_panel(nu: int = 110, nv: int = 66) -> trimesh.Trimesh:
     i, j = i.ravel(), j.ravel()
     faces = []
     for skin, flip in ((0, False), (1, True)):
-        a, b, c, d = vid(i, j, skin), vid(i + 1, j, skin), vid(i + 1, j + 1, skin), vid(i, j + 1, skin)
+        a, b, c, d = (
+            vid(i, j, skin),
+            vid(i + 1, j, skin),
+            vid(i + 1, j + 1, skin),
+            vid(i, j + 1, skin),
+        )
         t1, t2 = np.stack([a, c, b], 1), np.stack([a, d, c], 1)
         faces += [t1[:, ::-1], t2[:, ::-1]] if flip else [t1, t2]
     # edge strips joining the two skins along the boundary loop of the (u, v) grid
@@ -93,4 +98,6 @@ if __name__ == "__main__":
     args = ap.parse_args()
     m = main(args.out, args.nu, args.nv)
     ext = m.bounds[1] - m.bounds[0]
-    print(f"{args.out}: {len(m.faces)} triangles, watertight={m.is_watertight}, extent={ext.round(3)} m")
+    print(
+        f"{args.out}: {len(m.faces)} triangles, watertight={m.is_watertight}, extent={ext.round(3)} m"
+    )
