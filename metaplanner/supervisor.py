@@ -392,6 +392,7 @@ class Supervisor:
             s.ready = True
             s.startup_failures = 0
             self._dispatch_queued(slot)
+            self._emit("worker_ready", worker=slot, pid=msg.get("pid"), generation=generation)
         elif mtype == "fatal":
             log.error("worker %d cannot run: %s", slot, msg.get("message"))
         elif mtype == "result":
@@ -403,6 +404,7 @@ class Supervisor:
             return
         self.counters["respawns"] += 1
         self.worker_deaths.append({"slot": slot, "reason": reason, "at": time.time()})
+        self._emit("worker_died", worker=slot, reason=reason, generation=generation)
         lost = ([s.running] if s.running else []) + s.queued
         if slot == ROADMAP_SLOT:
             self.roadmap_info = {"vertices": 0, "edges": 0, "components": 0, "ready": False}
@@ -508,7 +510,10 @@ class Supervisor:
             goal=list(req.goal),
             deadline_ms=req.deadline_ms,
             policy=policy.name,
-            jobs=[{"job": r.job_id, "worker": r.slot, "arm": str(r.job)} for r in race.jobs.values()],
+            started=race.started,
+            jobs=[
+                {"job": r.job_id, "worker": r.slot, "arm": str(r.job)} for r in race.jobs.values()
+            ],
         )
 
     def _run_round(self, race: _Race, policy: Any) -> None:
@@ -611,6 +616,16 @@ class Supervisor:
             s.queued.append(run)
         if s.ready and s.worker is not None:
             run.delivered = s.worker.send(run.msg)
+        self._emit(
+            "job_start",
+            job=run.job_id,
+            worker=slot,
+            arm=str(job),
+            kind=run.msg["kind"],
+            race=race.rid if race else None,
+            round=race.rounds if race else None,
+            started=run.sent_at,
+        )
         return run
 
     def _dispatch_queued(self, slot: int) -> None:
@@ -660,8 +675,15 @@ class Supervisor:
             kind=run.job.kind,
             race=race.rid if race else None,
             status=status.value,
+            message=msg.get("message") or None,
             started=run.sent_at,
             ended=received,
+            total_time_ms=msg.get("total_time_ms"),
+            worker_ms=msg.get("worker_ms"),
+            query_time_ms=msg.get("query_time_ms"),
+            cancel_latency_ms=(received - run.cancel_at) * 1000.0
+            if run.cancel_at is not None
+            else None,
             roadmap=dict(self.roadmap_info) if run.job.kind != "solve" else None,
         )
         if race is None:
@@ -709,6 +731,13 @@ class Supervisor:
                 path, DENSE_FACTOR
             ):
                 self.counters["rejected_paths"] += 1
+                self._emit(
+                    "path_rejected",
+                    job=run.job_id,
+                    race=race.rid,
+                    solved_at=version,
+                    scene_version=self.scene.version,
+                )
                 race.outcomes.append(JobOutcome(run.job, duration, "failed"))
                 race.jobs.pop(run.job_id, None)
                 self._after_failure(race)
@@ -734,6 +763,8 @@ class Supervisor:
                     tuple(race.tried),
                     overhead,
                 ),
+                race,
+                run,
             )
             self._race = None
             self._maybe_record(race)
@@ -767,6 +798,7 @@ class Supervisor:
                 f"no path within {race.req.deadline_ms:.0f} ms",
                 tuple(race.tried),
             ),
+            race,
         )
         self._race = None
         self._maybe_record(race)
@@ -777,6 +809,14 @@ class Supervisor:
             return
         record_race(self.stats, race.alloc, race.outcomes)
         self._policy(race.req.policy).observe(race.alloc, race.outcomes)
+        self._emit(
+            "race_recorded",
+            race=race.rid,
+            outcomes=[
+                {"arm": str(o.job), "duration_ms": o.duration_ms, "status": o.status}
+                for o in race.outcomes
+            ],
+        )
 
     def _check_deadline(self) -> None:
         race = self._race
@@ -813,17 +853,33 @@ class Supervisor:
 
     def _retune(self, params: dict[str, Any]) -> None:
         """Send the tuner's new PRM parameters to the roadmap's worker (it keeps its map)."""
+        old = dict(self.roadmap_params)
         self.roadmap_params.update(params)
+        reason = self.tuner.history[-1].reason if self.tuner and self.tuner.history else ""
+        self._emit("prm_retune", old=old, new=dict(self.roadmap_params), reason=reason)
         job = Job("roadmap_grow", self.config.roadmap_arm or "")
         self._send_job(ROADMAP_SLOT, job, None, {"params": dict(params)}, kind="roadmap_retune")
 
-    def _reply(self, fut: Future, reply: PlanReply) -> None:
+    def _reply(
+        self,
+        fut: Future,
+        reply: PlanReply,
+        race: _Race | None = None,
+        winner: _JobRun | None = None,
+    ) -> None:
         self._emit(
             "race_end",
+            race=race.rid if race else None,
             id=reply.id,
             status=reply.status.value,
             planner=reply.planner,
+            job=winner.job_id if winner else None,
+            worker=winner.slot if winner else None,
             time_ms=reply.time_ms,
+            overhead_ms=reply.overhead_ms,
+            deadline_ms=race.req.deadline_ms if race else None,
+            tried=list(reply.tried),
+            error=reply.error,
             path=reply.path,
             scene_version=reply.scene_version,
         )
