@@ -4,12 +4,14 @@ argv parsing stays here, the work happens in the modules it calls."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import sys
 from collections.abc import Callable
 from typing import Any
 
+from metaplanner.cli_daemon import DAEMON_SUBCOMMANDS
 from metaplanner.errors import MetaplannerError
 from metaplanner.params import parse_param_value
 
@@ -213,6 +215,43 @@ def _add_bench_repair(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench_repair)
 
 
+def cmd_worker(args: argparse.Namespace) -> int:
+    import signal
+
+    from adapters.zenoh_api import init_logging, make_config
+    from adapters.zenoh_workers import run_remote_worker
+
+    init_logging()
+    config = make_config(
+        connect=[args.connect] if args.connect else None,
+        config_file=args.zenoh_config,
+    )
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+
+    def ready(wid: str) -> None:
+        print(
+            f"metaplanner worker {wid}: joined namespace {args.namespace!r} via {args.connect or args.zenoh_config}",
+            flush=True,
+        )
+
+    with contextlib.suppress(KeyboardInterrupt):
+        run_remote_worker(config, args.namespace, args.id, on_ready=ready)
+    return 0
+
+
+def _add_worker(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "worker", help="a worker on another host that joins a running daemon through Zenoh"
+    )
+    p.add_argument(
+        "--connect", help="the daemon's (or a router's) endpoint, e.g. tcp/10.0.0.5:7447"
+    )
+    p.add_argument("--namespace", default="metaplanner")
+    p.add_argument("--id", help="worker id (default: random)")
+    p.add_argument("--zenoh-config", help="a Zenoh JSON5 config file (TLS, access control, ...)")
+    p.set_defaults(func=cmd_worker)
+
+
 def _add_solve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("solve", help="one in-process solve of a scenario with one arm")
     p.add_argument("scenario", help="a scenario file or the name of a built-in scenario")
@@ -240,14 +279,16 @@ def _add_scenarios(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_scenarios)
 
 
-#: Subcommand registrars, in help order. Later modules add theirs here.
+#: Subcommand registrars, in help order.
 SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
+    *DAEMON_SUBCOMMANDS,
     _add_solve,
     _add_arms,
     _add_scenarios,
     _add_bench_checks,
     _add_race_bench,
     _add_bench_repair,
+    _add_worker,
 ]
 
 

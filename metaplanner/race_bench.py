@@ -70,9 +70,7 @@ def query_stream(sc: Scenario, n: int, seed: int) -> list[tuple[np.ndarray, np.n
             out.append((sc.start.copy(), sc.goal.copy()))
             continue
         t = ((i // 2) % 10) / 10.0  # 0, 0.1 .. 0.9 of the way along the reference path
-        seg = np.cumsum(
-            [0.0, *[world.metric.distance(a, b) for a, b in itertools.pairwise(ref)]]
-        )
+        seg = np.cumsum([0.0, *[world.metric.distance(a, b) for a, b in itertools.pairwise(ref)]])
         target = t * seg[-1]
         k = int(np.clip(np.searchsorted(seg, target) - 1, 0, len(ref) - 2))
         f = 0.0 if seg[k + 1] == seg[k] else (target - seg[k]) / (seg[k + 1] - seg[k])

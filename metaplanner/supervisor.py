@@ -59,7 +59,7 @@ class SupervisorConfig:
     roadmap_params: tuple[tuple[str, Any], ...] = ()
     grow_chunk_ms: float = 250.0
     grow_samples: int = 64
-    max_roadmap_vertices: int = 50_000
+    max_roadmap_vertices: int = 3_000
     tune_prm: bool = True
     seed: int = 0
 
@@ -142,6 +142,8 @@ class _Slot:
     ready: bool = False
     startup_failures: int = 0  # consecutive deaths before "ready": backs the respawn off
     respawn_at: float | None = None
+    factory: Any = None  # None: the supervisor's local factory
+    remote: bool = False  # a remote worker is never respawned here: its host restarts it
     running: _JobRun | None = None
     queued: list[_JobRun] = field(default_factory=list)
 
@@ -230,7 +232,11 @@ class Supervisor:
             self._spawn(slot)
         self._thread.start()
         if wait_ready:
-            self.wait_ready(wait_ready)
+            try:
+                self.wait_ready(wait_ready)
+            except BaseException:
+                self.close()
+                raise
         return self
 
     def wait_ready(self, timeout: float) -> None:
@@ -260,7 +266,12 @@ class Supervisor:
         return fut
 
     def snapshot(self) -> dict[str, Any]:
-        return self.call(self._snapshot).result(timeout=10)
+        """Plain-data state (stats, roadmap, PRM parameters, counters, workers). Blocks: never
+        call it on the supervisor thread (use snapshot_async there)."""
+        return self.snapshot_async().result(timeout=10)
+
+    def snapshot_async(self) -> Future:
+        return self.call(self._snapshot)
 
     def observe(self, fn: Callable[[dict[str, Any]], None]) -> None:
         """Call fn with a plain-data event dict for every race start, job end, race end,
@@ -277,6 +288,20 @@ class Supervisor:
                 fn(ev)
             except Exception:
                 log.exception("supervisor: observer failed on %s", event)
+
+    def add_worker(self, factory: WorkerFactory, remote: bool = True) -> Future:
+        """Add a worker slot served by `factory` (e.g. a remote worker that joined over
+        Zenoh). Resolves to the slot index."""
+        fut: Future = Future()
+        self._events.put(("add_worker", factory, remote, fut))
+        return fut
+
+    def _ev_add_worker(self, factory: WorkerFactory, remote: bool, fut: Future) -> None:
+        self._slots.append(_Slot(factory=factory, remote=remote))
+        slot = len(self._slots) - 1
+        self._spawn(slot)
+        self._emit("worker_added", worker=slot, remote=remote)
+        fut.set_result(slot)
 
     def worker_pids(self) -> list[int | None]:
         return [s.worker.pid if s.worker is not None else None for s in self._slots]
@@ -304,6 +329,7 @@ class Supervisor:
     def _init_message(self) -> dict[str, Any]:
         return {
             "scenario": self.scenario.source,
+            "scenario_name": self.scenario.name,  # for workers on other hosts
             "obstacles": [obstacle_to_data(o) for o in self.scene.obstacles()],
             "scene_version": self.scene.version,
             "roadmap_arm": self.config.roadmap_arm or "PRM-vis",
@@ -316,7 +342,8 @@ class Supervisor:
         s.ready = False
         s.running = None
         s.queued = []
-        s.worker = self._factory(
+        factory = s.factory or self._factory
+        s.worker = factory(
             slot, s.generation, self._init_message(), self._on_worker_message, self._on_worker_death
         )
 
@@ -334,6 +361,7 @@ class Supervisor:
             "died": self._ev_died,
             "scene": self._ev_scene,
             "call": self._ev_call,
+            "add_worker": self._ev_add_worker,
         }
         while True:
             try:
@@ -343,6 +371,7 @@ class Supervisor:
             if ev is not None:
                 if ev[0] == "stop":
                     self._shutdown_races()
+                    self._drain_events()
                     return
                 try:
                     handlers[ev[0]](*ev[1:])
@@ -362,6 +391,10 @@ class Supervisor:
 
     def _ev_plan(self, req: PlanRequest, fut: Future) -> None:
         self.counters["queries"] += 1
+        bad = check_request(self.world, req.start, req.goal)  # answered at once, not queued
+        if bad is not None:
+            self._reply(fut, PlanReply(bad[0], [], None, 0.0, self.scene.version, req.id, bad[1]))
+            return
         self._pending.append((req, fut))
 
     def _ev_scene(self, muts: list[Mutation], fut: Future) -> None:
@@ -408,7 +441,10 @@ class Supervisor:
         lost = ([s.running] if s.running else []) + s.queued
         if slot == ROADMAP_SLOT:
             self.roadmap_info = {"vertices": 0, "edges": 0, "components": 0, "ready": False}
-        if s.ready:
+        if s.remote:  # gone for good unless its host starts it again (it then joins anew)
+            log.warning("remote worker %d left: %s", slot, reason)
+            s.worker, s.running, s.queued, s.ready = None, None, [], False
+        elif s.ready:
             log.warning("worker %d died: %s; respawning", slot, reason)
             self._spawn(slot)
         else:  # it died while starting: back off, so a broken setup does not spin
@@ -545,7 +581,7 @@ class Supervisor:
             }
             run = self._send_job(slot, job, race, payload)
             race.jobs[run.job_id] = run
-            race.tried.append({"arm": str(job), "worker": slot})
+            race.tried.append({"job": run.job_id, "arm": str(job), "worker": slot})
         live = self._live_slots()
         if (
             not race.jobs and live
@@ -569,7 +605,7 @@ class Supervisor:
                 },
             )
             race.jobs[run.job_id] = run
-            race.tried.append({"arm": str(job), "worker": slot})
+            race.tried.append({"job": run.job_id, "arm": str(job), "worker": slot})
 
     def _assign(self, jobs: list[Job]) -> list[tuple[int, Job]]:
         """Roadmap jobs go to the roadmap's worker; the rest fill the other slots."""
@@ -907,6 +943,32 @@ class Supervisor:
                 ),
             )
 
+    def _drain_events(self) -> None:
+        """Every future still queued gets an answer: nothing waits on a stopped supervisor."""
+        while True:
+            try:
+                ev = self._events.get_nowait()
+            except queue.Empty:
+                return
+            if ev[0] == "plan":
+                req, fut = ev[1], ev[2]
+                self._reply(
+                    fut,
+                    PlanReply(
+                        Status.INTERNAL_ERROR,
+                        [],
+                        None,
+                        0.0,
+                        self.scene.version,
+                        req.id,
+                        "the supervisor is shutting down",
+                    ),
+                )
+            elif ev[0] in ("scene", "call", "add_worker"):
+                fut = ev[-1]
+                if not fut.done():
+                    fut.set_exception(RuntimeError("the supervisor is shutting down"))
+
     def _snapshot(self) -> dict[str, Any]:
         return {
             "stats": self.stats.snapshot(),
@@ -921,6 +983,7 @@ class Supervisor:
                     "busy": s.running is not None,
                     "pid": s.worker.pid if s.worker else None,
                 }
+                | ({"remote": True, "alive": s.worker is not None} if s.remote else {})
                 for i, s in enumerate(self._slots)
             ],
             "policy": self.default_policy.name,

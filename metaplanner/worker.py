@@ -55,7 +55,12 @@ class WorkerState:
         from metaplanner.scene import Scene
 
         self.index = int(init.get("worker", 0))
-        self.scenario = app.scenario(str(init["scenario"]))
+        try:
+            self.scenario = app.scenario(str(init["scenario"]))
+        except Exception:  # a worker on another host: the supervisor's file path is not here
+            if "scenario_name" not in init:
+                raise
+            self.scenario = app.scenario(str(init["scenario_name"]))
         obstacles = [obstacle_from_data(o) for o in init.get("obstacles", [])]
         if "obstacles" not in init:
             obstacles = list(self.scenario.obstacles)
@@ -321,6 +326,9 @@ def serve(channel: Channel, init: dict[str, Any]) -> None:
 
 def process_main(conn: Any, init_bytes: bytes) -> None:
     """Entry point of a local worker process (multiprocessing, spawn)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon decides when workers end
     logging.basicConfig(
         level=logging.WARNING, format=f"%(levelname)s worker[{os.getpid()}] %(name)s: %(message)s"
     )

@@ -1,0 +1,121 @@
+"""A supervisor with one local and one remote worker (a separate `metaplanner worker` process
+joined over Zenoh on loopback); the remote one is killed mid-race."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from adapters.zenoh_api import make_config
+from adapters.zenoh_workers import RemoteWorkerPool
+from metaplanner.results import Status
+from metaplanner.scene import Mutation, MutationOp
+from metaplanner.supervisor import PlanRequest, Supervisor, SupervisorConfig
+from tests.conftest import trapped_scene
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(pred, timeout: float) -> bool:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+@pytest.fixture()
+def cluster(planar):
+    import zenoh
+
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    ns = f"test{port}"
+    session = zenoh.open(make_config(listen=[endpoint]))
+    sup = Supervisor(
+        SupervisorConfig(
+            "planar-2link-spheres", workers=1, policy="fixed:RRT-cla", roadmap_arm=None, seed=5
+        )
+    )
+    events: list[dict] = []
+    sup.observe(events.append)
+    proc = None
+    try:
+        sup.start(wait_ready=120)
+        pool = RemoteWorkerPool(session, ns, sup)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "metaplanner.cli",
+                "worker",
+                "--connect",
+                endpoint,
+                "--namespace",
+                ns,
+                "--id",
+                "w1",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        assert _wait(
+            lambda: (
+                len(sup.snapshot()["workers"]) == 2
+                and all(w["ready"] for w in sup.snapshot()["workers"])
+            ),
+            90,
+        )
+        yield sup, proc, pool, events
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        sup.close()
+        session.close()
+
+
+def test_remote_worker_races_like_a_local_one_and_is_noticed_when_killed(cluster, planar):
+    sup, proc, pool, events = cluster
+    assert pool.worker_ids() == ["w1"], events
+    snap = sup.snapshot()
+    assert snap["workers"][1].get("remote") and snap["workers"][1]["pid"] is None
+    # both workers race (one local, one remote)
+    rep = sup.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 20_000, id="a")).result(60)
+    assert rep.status == Status.SOLVED
+    assert {t["worker"] for t in rep.tried} == {0, 1}
+    # a scene with no path keeps both busy; kill the remote one mid-race
+    trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
+    sup.update_scene([Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in trap]).result(10)
+    fut = sup.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 3000, id="b"))
+    assert _wait(
+        lambda: any(
+            e["event"] == "job_start" and e["worker"] == 1 and e.get("race") for e in events[-10:]
+        ),
+        10,
+    )
+    time.sleep(0.3)
+    killed_at = time.monotonic()
+    os.kill(proc.pid, signal.SIGKILL)
+    assert _wait(lambda: any(e["event"] == "worker_died" and e["worker"] == 1 for e in events), 10)
+    noticed = time.monotonic() - killed_at
+    rep = fut.result(30)
+    assert rep.status == Status.TIMEOUT and rep.id == "b"  # answered, not hung
+    assert noticed < 5.0
+    assert sup.snapshot()["workers"][1]["alive"] is False
+    # the local worker keeps serving once the trap is gone
+    sup.update_scene([Mutation(MutationOp.REMOVE, o.id) for o in trap]).result(10)
+    rep = sup.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 20_000, id="c")).result(60)
+    assert rep.status == Status.SOLVED and {t["worker"] for t in rep.tried} == {0}
