@@ -1,5 +1,5 @@
 """The Zenoh edge of the daemon (eclipse-zenoh 1.10): session configuration, the key space of
-docs/api.md, and the thin callbacks that hand payloads to metaplanner.service.
+the README's API section, and the thin callbacks that hand payloads to metaplanner.service.
 
 The default session is a peer that listens on one explicit loopback endpoint with multicast
 scouting and gossip off (an unconfigured peer would listen on every interface). A standard
@@ -109,7 +109,7 @@ def check_namespace(ns: str) -> str:
 
 @dataclass(frozen=True)
 class Keys:
-    """The key space under one namespace (docs/api.md)."""
+    """The key space under one namespace (the README's API section)."""
 
     ns: str = DEFAULT_NAMESPACE
 

@@ -1,4 +1,4 @@
-"""A client of the metaplanner daemon (`metaplanner serve`): the API of docs/api.md as method
+"""A client of the metaplanner daemon (`metaplanner serve`): the API of the README's API section as method
 calls. Replies come back as plain dicts (the JSON of the reply); a plan that fails to find a
 path is a reply with its status, not an exception. Exceptions are for the transport: no
 daemon, no reply in time (ClientError), or a scene update it refused (SceneUpdateRejected).
@@ -197,7 +197,7 @@ class PlannerClient:
         self.send("trigger", msg)
 
     def stats(self) -> dict[str, Any]:
-        """Per-arm statistics, allocation, PRM parameters, counters (docs/api.md)."""
+        """Per-arm statistics, allocation, PRM parameters, counters (the README's API section)."""
         return _served(self.request("stats"), "stats")
 
     def paths(

@@ -5,7 +5,7 @@ Every struct is frozen and rejects unknown fields. Requests may carry `"api": 1`
 value is rejected); replies and published messages always carry it. Payloads are JSON,
 at most `MAX_PAYLOAD_BYTES`; NaN and infinities are rejected (they are not JSON, and a
 number that overflows a double is "out of range"). Nothing is pickled or evaluated.
-The key space and examples are in docs/api.md.
+The key space and examples are in the README's API section.
 """
 
 from __future__ import annotations
@@ -246,7 +246,7 @@ class ErrorReplyMsg(_Reply):
 
 
 class StatsReplyMsg(_Reply):
-    """Reply to `<ns>/stats` (see docs/api.md for the fields)."""
+    """Reply to `<ns>/stats` (see the README's API section for the fields)."""
 
     scenario: str
     policy: str
@@ -318,7 +318,7 @@ def _valid_fields(tp: Any, loc: str) -> str:
         )
     if isinstance(st, type) and issubclass(st, msgspec.Struct):
         return ", ".join(st.__struct_fields__)
-    return "see docs/api.md"
+    return "see the README's API section"
 
 
 def _json_path(loc: str) -> str:
@@ -382,7 +382,7 @@ def decode(payload: bytes | None, tp: type[T], *, allow_empty: bool = False) -> 
         if allow_empty:
             data = b"{}"
         else:
-            raise Invalid("payload: empty; expected a JSON object (see docs/api.md)")
+            raise Invalid("payload: empty; expected a JSON object (see the README's API section)")
     try:
         return msgspec.json.decode(data, type=tp)
     except msgspec.ValidationError as e:

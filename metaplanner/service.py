@@ -1,5 +1,5 @@
 """What each message of the daemon's API does, independent of the transport (the Zenoh edge
-is adapters/zenoh_api.py; docs/api.md documents the keys).
+is adapters/zenoh_api.py; the README's API section documents the keys).
 
 Handlers take the raw payload and a `send(bytes)` callable, validate the payload
 (metaplanner.messages), hand the work to the supervisor and return at once: the reply is

@@ -1,7 +1,7 @@
 """The daemon's API: the service logic without a transport (a fake supervisor), then the real
 daemon as a separate process on a free loopback port (tests/daemon_fixture.py) with real
 Zenoh clients: every status, malformed payloads, two clients at once, scene updates,
-triggers and the republish after a scene change, the documented examples of docs/api.md,
+triggers and the republish after a scene change, the documented examples of the README's API section,
 liveliness, and a clean shutdown that answers every open request."""
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from metaplanner.supervisor import PlanReply, PlanRequest
 from tests.conftest import independent_collisions, trapped_scene
 from tests.daemon_fixture import Daemon, start_daemon
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "api.md"
+DOCS = Path(__file__).resolve().parents[1] / "README.md"  # the API section
 START, GOAL = [0.0, 0.0], [2.8, 0.3]
 IN_COLLISION = [0.812, 0.0]  # the elbow link through sphere s1
 
@@ -568,7 +568,7 @@ def test_stats_have_arms_allocation_prm_and_counters(client: PlannerClient):
     assert c["errors"] >= 1 and c["invalid_messages"] >= 1 and "dropped_triggers" in c
 
 
-# -- the documented examples (docs/api.md) -----------------------------------------------------
+# -- the documented examples (README.md, API section) -----------------------------------------------------
 _EXAMPLE = re.compile(
     r"<!-- example: (query|put|reply|published) ?([\w/]*) -->\s*```json\n(.*?)```", re.S
 )
