@@ -252,6 +252,32 @@ def _add_worker(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_worker)
 
 
+def cmd_bench_daemon(args: argparse.Namespace) -> int:
+    from metaplanner.bench_daemon import bench_daemon
+
+    result = bench_daemon(
+        trivial_queries=args.queries,
+        clients=args.clients,
+        seconds=args.seconds,
+        rate_hz=args.rate_hz,
+        memory_queries=args.memory_queries,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _add_bench_daemon(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench-daemon", help="the API's figures against a real daemon on loopback")
+    p.add_argument("--queries", type=int, default=200, help="trivial round trips")
+    p.add_argument("--clients", type=int, default=4)
+    p.add_argument("--seconds", type=float, default=20.0, help="throughput run length")
+    p.add_argument("--rate-hz", type=float, default=100.0, help="trigger rate")
+    p.add_argument(
+        "--memory-queries", type=int, default=10_000, help="queries for the memory run (0: skip)"
+    )
+    p.set_defaults(func=cmd_bench_daemon)
+
+
 def _add_solve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("solve", help="one in-process solve of a scenario with one arm")
     p.add_argument("scenario", help="a scenario file or the name of a built-in scenario")
@@ -289,6 +315,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_race_bench,
     _add_bench_repair,
     _add_worker,
+    _add_bench_daemon,
 ]
 
 
