@@ -490,28 +490,3 @@ def cmd_stats(args: argparse.Namespace) -> int:
 
 #: The registrars, for metaplanner.cli's SUBCOMMANDS.
 DAEMON_SUBCOMMANDS = [add_serve, add_plan, add_scene, add_stats]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """`python -m metaplanner.cli_daemon serve|plan|scene|stats ...` (same as `metaplanner ...`)."""
-    parser = argparse.ArgumentParser(prog="metaplanner", description=__doc__)
-    parser.add_argument(
-        "-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)"
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
-    for add in DAEMON_SUBCOMMANDS:
-        add(sub)
-    args = parser.parse_args(argv)
-    level = (logging.WARNING, logging.INFO, logging.DEBUG)[min(args.verbose, 2)]
-    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return int(args.func(args))
-    except MetaplannerError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:
-        return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -393,7 +393,7 @@ class Supervisor:
         self.counters["queries"] += 1
         bad = check_request(self.world, req.start, req.goal)  # answered at once, not queued
         if bad is not None:
-            self._reply(fut, PlanReply(bad[0], [], None, 0.0, self.scene.version, req.id, bad[1]))
+            self._refuse(fut, req, *bad)
             return
         self._pending.append((req, fut))
 
@@ -476,53 +476,20 @@ class Supervisor:
 
     def _start_race(self, req: PlanRequest, fut: Future) -> None:
         now = time.perf_counter()
-        bad = check_request(self.world, req.start, req.goal)
+        bad = check_request(self.world, req.start, req.goal)  # the scene may have changed
         if bad is not None:
-            self._reply(fut, PlanReply(bad[0], [], None, 0.0, self.scene.version, req.id, bad[1]))
+            self._refuse(fut, req, *bad)
             return
         if not (req.deadline_ms > 0):
-            self._reply(
-                fut,
-                PlanReply(
-                    Status.INVALID_REQUEST,
-                    [],
-                    None,
-                    0.0,
-                    self.scene.version,
-                    req.id,
-                    "deadline_ms must be > 0",
-                ),
-            )
+            self._refuse(fut, req, Status.INVALID_REQUEST, "deadline_ms must be > 0")
             return
         try:
             policy = self._policy(req.policy)
         except ValueError as e:
-            self._reply(
-                fut,
-                PlanReply(
-                    Status.INVALID_REQUEST,
-                    [],
-                    None,
-                    0.0,
-                    self.scene.version,
-                    req.id,
-                    f"policy: {e}",
-                ),
-            )
+            self._refuse(fut, req, Status.INVALID_REQUEST, f"policy: {e}")
             return
         if not self._live_slots():
-            self._reply(
-                fut,
-                PlanReply(
-                    Status.INTERNAL_ERROR,
-                    [],
-                    None,
-                    0.0,
-                    self.scene.version,
-                    req.id,
-                    "no worker is running (see the log)",
-                ),
-            )
+            self._refuse(fut, req, Status.INTERNAL_ERROR, "no worker is running (see the log)")
             return
         alloc = AllocationRequest(
             cores=len(self._live_slots()),
@@ -925,23 +892,16 @@ class Supervisor:
         if not fut.done():
             fut.set_result(reply)
 
+    def _refuse(self, fut: Future, req: PlanRequest, status: Status, error: str) -> None:
+        """A reply with no path (a bad request, no worker, shutting down)."""
+        self._reply(fut, PlanReply(status, [], None, 0.0, self.scene.version, req.id, error))
+
     def _shutdown_races(self) -> None:
         if self._race is not None and not self._race.done:
             self._timeout(self._race)
         while self._pending:
             req, fut = self._pending.popleft()
-            self._reply(
-                fut,
-                PlanReply(
-                    Status.INTERNAL_ERROR,
-                    [],
-                    None,
-                    0.0,
-                    self.scene.version,
-                    req.id,
-                    "the supervisor is shutting down",
-                ),
-            )
+            self._refuse(fut, req, Status.INTERNAL_ERROR, "the supervisor is shutting down")
 
     def _drain_events(self) -> None:
         """Every future still queued gets an answer: nothing waits on a stopped supervisor."""
@@ -952,18 +912,7 @@ class Supervisor:
                 return
             if ev[0] == "plan":
                 req, fut = ev[1], ev[2]
-                self._reply(
-                    fut,
-                    PlanReply(
-                        Status.INTERNAL_ERROR,
-                        [],
-                        None,
-                        0.0,
-                        self.scene.version,
-                        req.id,
-                        "the supervisor is shutting down",
-                    ),
-                )
+                self._refuse(fut, req, Status.INTERNAL_ERROR, "the supervisor is shutting down")
             elif ev[0] in ("scene", "call", "add_worker"):
                 fut = ev[-1]
                 if not fut.done():

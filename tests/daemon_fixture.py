@@ -1,6 +1,6 @@
 """The real daemon as a separate process on a free loopback port, for tests: started with
-`metaplanner serve` (through `python -m metaplanner.cli_daemon` until the console script has
-the command), ready when its liveliness token appears, always terminated."""
+`python -m metaplanner.cli serve` (the console script's module), ready when its liveliness
+token appears, always terminated."""
 
 from __future__ import annotations
 

@@ -699,7 +699,7 @@ def test_liveliness_and_a_clean_shutdown_that_answers_every_open_request(planar)
 
 # -- the command line ----------------------------------------------------------------------------
 def test_cli_plan_scene_and_stats_against_the_daemon(daemon: Daemon, capsys):
-    from metaplanner.cli_daemon import main
+    from metaplanner.cli import main
 
     to = ["--connect", daemon.endpoint, "--namespace", daemon.namespace]
     assert main(["plan", "--start", "0", "0", "--goal", "2.8,0.3", "--json", *to]) == 0
