@@ -17,12 +17,18 @@ from metaplanner.scene import Obstacle, Scene
 from metaplanner.solving import solve
 
 
-def _spheres(
-    count: int, rng: np.random.Generator, radius: float = 0.05, spread: float = 2.0
-) -> list[Obstacle]:
+def _spheres(count: int, rng: np.random.Generator, spread: float = 2.2) -> list[Obstacle]:
+    """count spheres around the planar arm. One sphere of 0.3 m in its plane; more are 3 cm
+    spheres spread over a slab whose height grows with their number, so about the same
+    number lie near the arm's plane and the free fraction stays comparable (a collision ends
+    a check early, so a scene where everything collides would measure nothing)."""
+    if count == 1:
+        return [Obstacle("s0", Shape("sphere", radius=0.3), Pose((1.0, 1.0, 0.0)))]
+    half_height = 0.003 * count
+    xyz = rng.uniform([-spread, -spread, -half_height], [spread, spread, half_height], (count, 3))
     return [
-        Obstacle(f"s{i}", Shape("sphere", radius=radius), Pose((float(x), float(y), 0.0)))
-        for i, (x, y) in enumerate(rng.uniform(-spread, spread, (count, 2)))
+        Obstacle(f"s{i}", Shape("sphere", radius=0.03), Pose(tuple(map(float, p))))
+        for i, p in enumerate(xyz)
     ]
 
 
