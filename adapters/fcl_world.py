@@ -51,6 +51,24 @@ def _shape_centre(shape: Shape) -> tuple[np.ndarray, float]:
     return np.zeros(3), shape.bounding_radius()
 
 
+def _shape_box(shape: Shape) -> tuple[np.ndarray, np.ndarray]:
+    """A box around the shape in its own frame: (centre, half extents). Tighter than the
+    bounding sphere for slabs such as door panels."""
+    if shape.kind == "sphere":
+        return np.zeros(3), np.full(3, shape.radius)
+    if shape.kind == "box":
+        return np.zeros(3), 0.5 * np.asarray(shape.size, dtype=float)
+    if shape.kind == "cylinder":
+        return np.zeros(3), np.array([shape.radius, shape.radius, 0.5 * shape.length])
+    if shape.kind == "capsule":
+        return np.zeros(3), np.array(
+            [shape.radius, shape.radius, 0.5 * shape.length + shape.radius]
+        )
+    v = np.asarray(shape.vertices, dtype=float)
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
 def _tf(m: np.ndarray) -> fcl.Transform:
     return fcl.Transform(m[:3, :3], m[:3, 3])
 
@@ -92,6 +110,9 @@ class CollisionWorld:
         # bounding centres in the part frames, for the batched pass over FK output
         self._gcentre = np.einsum("gij,gj->gi", self._glocal, self._gshape_centre)
         self._gradius = np.array([g.radius for g in self._geoms])
+        boxes = [_shape_box(pl.shape) for part in robot.parts for pl in part.geometry]
+        self._gbox_c = np.array([b[0] for b in boxes]).reshape(-1, 3)
+        self._gbox_h = np.array([b[1] for b in boxes]).reshape(-1, 3)
         adjacent = robot.adjacent_pairs()
         self._self_pairs = [
             (i, j)
@@ -190,8 +211,10 @@ class CollisionWorld:
         c = self._gshape_centre
         return (poses[:, :, :3, :3] @ c[:, :3, None])[..., 0] + poses[:, :, :3, 3], self._gradius
 
-    def _near(self, t: np.ndarray) -> np.ndarray:
-        """(N, P, 4, 4) part frames -> (N, G) bool: shape may touch an obstacle."""
+    def _near(self, t: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """(N, P, 4, 4) part frames and (N, G, 4, 4) shape poses -> (N, G) bool: the shape
+        may touch an obstacle. Two conservative tests: bounding spheres, then each shape's box
+        against the obstacle's bounding sphere (only pairs that pass both go to FCL)."""
         n = t.shape[0]
         g = len(self._geoms)
         m = len(self._ids)
@@ -204,7 +227,14 @@ class CollisionWorld:
                 self._reach2 = (self._gradius[:, None] + self._oradius[None, :] + 1e-9) ** 2
             diff = centres[:, :, None, :] - self._ocentre[None, None, :, :]
             d2 = np.einsum("ngmk,ngmk->ngm", diff, diff)
-            return (d2 < self._reach2).any(axis=2)
+            pairs = d2 < self._reach2  # (N, G, M)
+            if not pairs.any():
+                return pairs.any(axis=2)
+            ni, gi, mi = np.nonzero(pairs)
+            keep = self._box_overlaps(poses[ni, gi], gi, mi)
+            near = np.zeros((n, g), dtype=bool)
+            near[ni[keep], gi[keep]] = True
+            return near
         if self._kdtree is None:
             from scipy.spatial import cKDTree
 
@@ -214,10 +244,24 @@ class CollisionWorld:
         d = d.reshape(-1, k)
         idx = idx.reshape(-1, k)
         reach = np.tile(self._gradius, n)
-        near = np.any(d - self._oradius[idx] < reach[:, None] + 1e-9, axis=1)
+        pair = d - self._oradius[idx] < reach[:, None] + 1e-9  # (N*G, k)
+        rows, cols = np.nonzero(pair)
+        if len(rows):
+            gi = rows % g
+            ok = self._box_overlaps(poses.reshape(-1, 4, 4)[rows], gi, idx[rows, cols])
+            pair[rows[~ok], cols[~ok]] = False
+        near = pair.any(axis=1)
         if k < m:  # obstacles beyond the k nearest may still be large enough to reach
             near |= d[:, -1] - self._oradius.max() < reach + 1e-9
         return near.reshape(n, g)
+
+    def _box_overlaps(self, pose: np.ndarray, gi: np.ndarray, mi: np.ndarray) -> np.ndarray:
+        """For pairs (shape pose (K, 4, 4), shape index, obstacle index): does the shape's box
+        come within the obstacle's bounding sphere?"""
+        rel = self._ocentre[mi] - pose[:, :3, 3]
+        local = np.einsum("kji,kj->ki", pose[:, :3, :3], rel) - self._gbox_c[gi]
+        excess = np.maximum(np.abs(local) - self._gbox_h[gi], 0.0)
+        return np.einsum("ki,ki->k", excess, excess) < (self._oradius[mi] + 1e-9) ** 2
 
     def _hits_obstacles(self, pose: np.ndarray, gi: int) -> bool:
         obj = self._geoms[gi].obj
@@ -263,7 +307,7 @@ class CollisionWorld:
         n = len(q)
         t = self.robot.fk(q)
         poses = t[:, self._gpart] @ self._glocal
-        near = self._near(t)
+        near = self._near(t, poses)
         any_near = near.any(axis=1)
         check_self = self.self_collision and bool(self._self_pairs)
         ok = np.zeros(n, dtype=bool)
@@ -320,18 +364,18 @@ class CollisionWorld:
             ok[bad] = False
         return ok
 
-    def check_path_dense(self, path: np.ndarray, factor: float = 2.0) -> bool:
+    def check_path_dense(self, path: np.ndarray, factor: float = 2.0, chunk: int = 4096) -> bool:
         """Every state of the path and every step at resolution / factor between them, with no
-        skipping: the re-validation a returned path must pass."""
+        skipping: the re-validation a returned path must pass. All states in few batches."""
         path = np.asarray(path, dtype=float)
         if len(path) == 0 or not all(self.robot.in_bounds(p) for p in path):
             return False
-        if not self.all_valid(path[:1]):
-            return False
-        return all(
-            self.all_valid(self.metric.interpolate(a, b, self.metric.dense_fractions(a, b, factor)))
-            for a, b in itertools.pairwise(path)
-        )
+        states = [path[:1]] + [
+            self.metric.interpolate(a, b, self.metric.dense_fractions(a, b, factor))
+            for a, b in zip(path[:-1], path[1:], strict=True)
+        ]
+        q = np.concatenate(states)
+        return all(self.validity(q[s0 : s0 + chunk]).all() for s0 in range(0, len(q), chunk))
 
     def colliding_obstacles(self, q: np.ndarray) -> list[str]:
         """Ids of every obstacle that the configuration touches (for messages and tests)."""

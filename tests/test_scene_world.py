@@ -101,3 +101,40 @@ def test_batched_motion_checks_agree_with_single_ones(planar):
     single = np.array([w.check_motion(x, y) for x, y in zip(a, b, strict=True)])
     assert (batched == single).all()
     assert 0.1 < batched.mean() < 0.9
+
+
+@pytest.mark.parametrize("count", [10, 60])
+def test_box_pass_agrees_with_plain_fcl_for_a_mesh_part(planar, count):
+    """A slab-shaped mesh part (like a door panel): the box pre-filter must not hide hits."""
+    import dataclasses
+
+    import trimesh
+
+    from adapters.meshes import mesh_from_arrays
+    from metaplanner.geometry import PlacedShape
+    from metaplanner.robot import Robot
+
+    slab = trimesh.creation.box((0.7, 0.5, 0.05))
+    mesh = mesh_from_arrays(slab.vertices, slab.faces, "slab")
+    parts = list(planar.robot.parts)
+    parts[-1] = dataclasses.replace(
+        parts[-1], geometry=(PlacedShape(mesh, Pose((-0.4, 0.0, 0.0))),)
+    )
+    robot = Robot.build("slab-arm", [], parts)
+    scene = planar.scene()
+    rng = np.random.default_rng(11)
+    for k in range(count):
+        scene.apply(
+            Mutation(
+                MutationOp.UPSERT,
+                f"x{k}",
+                sphere(float(rng.uniform(0.02, 0.08))),
+                Pose(tuple(rng.uniform(-2.5, 2.5, 3) * [1, 1, 0.1])),
+            )
+        )
+    w = CollisionWorld(robot, scene)
+    q = rng.uniform(robot.lower, robot.upper, (300, 2))
+    ok = w.validity(q, stop_at_first=False)
+    truth = np.array([not independent_collisions(robot, scene, qi[None, :]) for qi in q])
+    assert (ok == truth).all()
+    assert 0.05 < ok.mean() < 0.95
