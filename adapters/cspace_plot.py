@@ -31,7 +31,7 @@ def render_cspace(
     (lo1, hi1, lo2, hi2) in rad or m; start, goal and path (N, 2) in the same units."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=110)
+    fig, ax = plt.subplots(figsize=(7.4, 5.6), dpi=110)
     try:
         ax.imshow(
             np.asarray(grid, dtype=float).T,
@@ -54,7 +54,7 @@ def render_cspace(
         ax.set_ylim(extent[2], extent[3])
         if title:
             ax.set_title(title)
-        ax.legend(loc="upper right", fontsize=8, framealpha=0.85)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
         fig.tight_layout()
         fig.savefig(out)
     finally:

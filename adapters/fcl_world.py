@@ -372,7 +372,7 @@ class CollisionWorld:
             return False
         states = [path[:1]] + [
             self.metric.interpolate(a, b, self.metric.dense_fractions(a, b, factor))
-            for a, b in zip(path[:-1], path[1:], strict=True)
+            for a, b in itertools.pairwise(path)
         ]
         q = np.concatenate(states)
         return all(self.validity(q[s0 : s0 + chunk]).all() for s0 in range(0, len(q), chunk))

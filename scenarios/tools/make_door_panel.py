@@ -1,10 +1,14 @@
 """Generate the car-door panel mesh used by every door scenario: scenarios/meshes/door_panel.stl.
 
 A closed, finely tessellated slab shaped like a car door (SamPP section 4.2: the paper's door
-was a VRML model of 31,728 polygons): 1.10 m long (x), 0.90 m high (z), 0.07 m thick (y), the
-outer skin (+y) bulging 0.02 m in plan, the part above the belt line leaning 0.025 m inward
-(tumblehome) and the rear edge of the window frame slanted. The mesh frame is the centre of the
-bounding box; +y points out of the car. About 30,000 triangles, a binary STL of ~1.5 MB.
+was a VRML model of 31,728 polygons): 1.10 m long (x), 0.90 m high (z), 0.08 m thick at
+mid-height (y), bowed 0.02 m outward in plan; the outer skin (+y) curves back 0.025 m towards
+the top and bottom edges (barrel profile) while the inner skin stays vertical, and the rear
+edge of the window frame above the belt line is slanted. So no horizontal section of the door
+reaches beyond its mid-height section: a vertical pillar and a sphere at mid-height touch the
+door in the same places (SamPP section 4.5 relies on that). The mesh frame is the centre of the
+bounding box; +y points out of the car, +x to the rear. About 30,000 triangles, a binary STL of
+~1.5 MB.
 
 Run: python scenarios/tools/make_door_panel.py [--out PATH] [--nu 110] [--nv 66]
 """
@@ -19,9 +23,9 @@ import trimesh
 
 LENGTH_M = 1.10
 HEIGHT_M = 0.90
-THICKNESS_M = 0.07
-BULGE_M = 0.02  # outward bow of the skin in plan, at mid-length
-TUMBLEHOME_M = 0.025  # inward lean of the top edge, relative to the belt line
+THICKNESS_M = 0.08  # at mid-height
+BULGE_M = 0.02  # outward bow of both skins in plan, at mid-length
+BARREL_M = 0.025  # the outer skin curves back by this much at the top and bottom edges
 BELT = 0.55  # belt line (window sill) as a fraction of the height
 REAR_SLANT_M = 0.12  # the rear edge of the window frame moves forward by this at the top
 
@@ -34,9 +38,8 @@ def surface(u: np.ndarray, v: np.ndarray, side: float) -> np.ndarray:
     x = u * rear
     z = v * HEIGHT_M
     bow = BULGE_M * (1.0 - (2.0 * x / LENGTH_M - 1.0) ** 2)
-    lean = -TUMBLEHOME_M * np.clip((v - BELT) / (1 - BELT), 0.0, 1.0) ** 2
-    half = 0.5 * THICKNESS_M * (1.0 - 0.3 * np.clip((v - BELT) / (1 - BELT), 0.0, 1.0))
-    y = bow + lean + side * half
+    barrel = BARREL_M * (2.0 * v - 1.0) ** 2
+    y = bow + np.where(side > 0, 0.5 * THICKNESS_M - barrel, -0.5 * THICKNESS_M)
     return np.stack([x, y, z], axis=-1)
 
 
