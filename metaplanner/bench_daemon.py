@@ -145,9 +145,21 @@ def throughput(
 def triggers(
     d: Daemon, start: list[float], goal: list[float], rate_hz: float, seconds: float
 ) -> dict[str, Any]:
+    """Triggers at a fixed rate; latency = arrival of the path published for a trigger minus
+    the time that trigger was sent (timestamped in the subscriber callback, on arrival)."""
     sent: dict[str, float] = {}
     latencies: list[float] = []
-    with d.client.paths() as paths:
+    lock = threading.Lock()
+
+    def on_path(p: dict[str, Any]) -> None:
+        now = time.perf_counter()
+        with lock:
+            t = sent.get(str(p.get("trigger_id")))
+        if t is not None:
+            latencies.append((now - t) * 1000)
+
+    handle = d.client.paths(on_path)
+    try:
         n = int(rate_hz * seconds)
         t0 = time.perf_counter()
         for i in range(n):
@@ -155,17 +167,12 @@ def triggers(
             while time.perf_counter() < target:
                 time.sleep(0.0005)
             tid = f"t{i}"
-            sent[tid] = time.perf_counter()
+            with lock:
+                sent[tid] = time.perf_counter()
             d.client.trigger(start, goal, tid, deadline_ms=1000)
-        end = time.perf_counter() + 3.0
-        while time.perf_counter() < end:
-            try:
-                p = paths.get(timeout=0.2)
-            except Exception:
-                continue
-            tid = p.get("trigger_id")
-            if tid in sent:
-                latencies.append((time.perf_counter() - sent[tid]) * 1000)
+        time.sleep(3.0)
+    finally:
+        handle.close()
     stats = d.client.stats()
     return {
         "rate_hz": rate_hz,
