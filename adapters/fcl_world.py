@@ -122,6 +122,8 @@ class CollisionWorld:
             and (self._geoms[i].part, self._geoms[j].part) not in adjacent
             and (self._geoms[j].part, self._geoms[i].part) not in adjacent
         ]
+        self._self_i = np.array([i for i, _ in self._self_pairs], dtype=int)
+        self._self_j = np.array([j for _, j in self._self_pairs], dtype=int)
         self._manager = fcl.DynamicAABBTreeCollisionManager()
         self._objs: dict[str, fcl.CollisionObject] = {}
         self._row: dict[str, int] = {}
@@ -278,12 +280,17 @@ class CollisionWorld:
             return True
         return False
 
-    def _self_hit(self, poses: np.ndarray) -> bool:
-        for i, j in self._self_pairs:
-            ci = poses[i] @ self._gshape_centre[i]
-            cj = poses[j] @ self._gshape_centre[j]
-            if np.linalg.norm(ci[:3] - cj[:3]) > self._gradius[i] + self._gradius[j]:
-                continue
+    def _self_near(self, poses: np.ndarray) -> np.ndarray:
+        """(N, G, 4, 4) shape poses -> (N, pairs) bool: the bounding spheres of a non-adjacent
+        pair overlap (only those pairs go to FCL)."""
+        c = (poses[:, :, :3, :3] @ self._gshape_centre[:, :3, None])[..., 0] + poses[:, :, :3, 3]
+        d = c[:, self._self_i] - c[:, self._self_j]
+        reach = self._gradius[self._self_i] + self._gradius[self._self_j]
+        return np.einsum("npk,npk->np", d, d) <= reach**2
+
+    def _self_hit(self, poses: np.ndarray, candidates: np.ndarray) -> bool:
+        for k in candidates:
+            i, j = self._self_pairs[k]
             oi, oj = self._geoms[i].obj, self._geoms[j].obj
             oi.setTransform(_tf(poses[i]))
             oj.setTransform(_tf(poses[j]))
@@ -291,11 +298,11 @@ class CollisionWorld:
                 return True
         return False
 
-    def _state_ok(self, poses: np.ndarray, near: np.ndarray) -> bool:
+    def _state_ok(self, poses: np.ndarray, near: np.ndarray, self_near: np.ndarray | None) -> bool:
         for gi in near:
             if self._hits_obstacles(poses[gi], gi):
                 return False
-        return not (self.self_collision and self._self_pairs and self._self_hit(poses))
+        return self_near is None or not self._self_hit(poses, np.flatnonzero(self_near))
 
     def validity(
         self, q: np.ndarray, order: np.ndarray | None = None, stop_at_first: bool = True
@@ -309,12 +316,13 @@ class CollisionWorld:
         poses = t[:, self._gpart] @ self._glocal
         near = self._near(t, poses)
         any_near = near.any(axis=1)
-        check_self = self.self_collision and bool(self._self_pairs)
+        self_near = self._self_near(poses) if self.self_collision and self._self_pairs else None
+        any_self = self_near.any(axis=1) if self_near is not None else np.zeros(n, dtype=bool)
         ok = np.zeros(n, dtype=bool)
         for i in range(n) if order is None else order:
             self.state_checks += 1
-            if (not any_near[i] and not check_self) or self._state_ok(
-                poses[i], np.flatnonzero(near[i])
+            if (not any_near[i] and not any_self[i]) or self._state_ok(
+                poses[i], np.flatnonzero(near[i]), self_near[i] if self_near is not None else None
             ):
                 ok[i] = True
             elif stop_at_first:
