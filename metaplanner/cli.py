@@ -278,6 +278,63 @@ def _add_bench_daemon(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_bench_daemon)
 
 
+def cmd_cspace(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from adapters.cspace_plot import render_cspace
+    from metaplanner import app
+    from metaplanner.cspace import cspace_grid, free_components
+    from metaplanner.solving import solve
+
+    sc = app.scenario(args.scenario)
+    if sc.robot.dof != 2:
+        raise MetaplannerError(
+            f"{sc.name}: the C-space picture needs a 2-DOF robot, this one has {sc.robot.dof}"
+        )
+    world = app.world_for(sc)
+    grid, extent = cspace_grid(world, args.resolution)
+    path = None
+    if args.planner:
+        r = solve(
+            world,
+            app.registry().get(args.planner),
+            sc.start,
+            sc.goal,
+            seed=args.seed,
+            budget_ms=args.budget_ms,
+        )
+        path = r.path if r.solved else None
+        print(f"{args.planner}: {r.status.value} in {r.total_time_ms:.1f} ms")
+    _, areas = free_components(grid)
+    render_cspace(
+        grid,
+        extent,
+        Path(args.out),
+        sc.start,
+        sc.goal,
+        path,
+        title=sc.name,
+        joint_names=sc.robot.joint_names,
+    )
+    print(
+        f"{args.out}: {args.resolution}x{args.resolution} cells, {grid.mean():.1%} free, {areas} free area(s)"
+    )
+    return 0
+
+
+def _add_cspace(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "cspace", help="C-space picture of a 2-DOF scenario (free / colliding, start, goal, path)"
+    )
+    p.add_argument("scenario")
+    p.add_argument("--out", required=True, help="PNG file")
+    p.add_argument("--resolution", type=int, default=200)
+    p.add_argument("--planner", help="also plan with this arm and draw the path")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--budget-ms", type=float, default=5000.0)
+    p.set_defaults(func=cmd_cspace)
+
+
 def _add_solve(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("solve", help="one in-process solve of a scenario with one arm")
     p.add_argument("scenario", help="a scenario file or the name of a built-in scenario")
@@ -310,6 +367,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     *DAEMON_SUBCOMMANDS,
     _add_solve,
     _add_arms,
+    _add_cspace,
     _add_scenarios,
     _add_bench_checks,
     _add_race_bench,
