@@ -11,6 +11,7 @@ import sys
 from collections.abc import Callable
 from typing import Any
 
+from metaplanner.bench import add_bench
 from metaplanner.cli_daemon import DAEMON_SUBCOMMANDS
 from metaplanner.errors import MetaplannerError
 from metaplanner.params import parse_param_value
@@ -369,6 +370,7 @@ SUBCOMMANDS: list[Callable[[argparse._SubParsersAction], None]] = [
     _add_arms,
     _add_cspace,
     _add_scenarios,
+    add_bench,
     _add_bench_checks,
     _add_race_bench,
     _add_bench_repair,

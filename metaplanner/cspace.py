@@ -62,6 +62,34 @@ def free_components(grid: np.ndarray) -> tuple[np.ndarray, int]:
     return labels, int(count)
 
 
+def bottleneck_clearance(grid: np.ndarray, a: tuple[int, int], b: tuple[int, int]) -> float:
+    """The widest passage between cells a and b: the largest clearance c [cells] such that a
+    path of free cells, each at least c from the nearest colliding cell (8-connected; the
+    grid's edges are no obstacle), joins them. A corridor of that half-width is the
+    bottleneck. 0.0 when a and b are not connected or not both free."""
+    free = np.asarray(grid, dtype=bool)
+    if not (free[a] and free[b]):
+        return 0.0
+    dist = ndimage.distance_transform_edt(np.pad(free, 1, constant_values=True))[1:-1, 1:-1]
+    values = np.unique(dist[free])
+    values = values[values <= min(dist[a], dist[b])]
+    lo, hi = (
+        0,
+        len(values) - 1,
+    )  # invariant: values[lo] connects a and b (the smallest always does if any)
+    labels, _ = free_components(dist >= values[0])
+    if labels[a] == 0 or labels[a] != labels[b]:
+        return 0.0
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        labels, _ = free_components(dist >= values[mid])
+        if labels[a] != 0 and labels[a] == labels[b]:
+            lo = mid
+        else:
+            hi = mid - 1
+    return float(values[lo])
+
+
 def cell_of(q: np.ndarray, extent: Extent, resolution: int) -> tuple[int, int]:
     """Grid cell (i, j) holding configuration q (clipped to the grid)."""
     lo0, hi0, lo1, hi1 = extent
@@ -75,4 +103,11 @@ def component_of(labels: np.ndarray, q: np.ndarray, extent: Extent) -> int:
     return int(labels[cell_of(q, extent, labels.shape[0])])
 
 
-__all__ = ["cell_of", "component_of", "cspace_grid", "free_components", "grid_axes"]
+__all__ = [
+    "bottleneck_clearance",
+    "cell_of",
+    "component_of",
+    "cspace_grid",
+    "free_components",
+    "grid_axes",
+]
