@@ -119,3 +119,59 @@ def test_remote_worker_races_like_a_local_one_and_is_noticed_when_killed(cluster
     sup.update_scene([Mutation(MutationOp.REMOVE, o.id) for o in trap]).result(10)
     rep = sup.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 20_000, id="c")).result(60)
     assert rep.status == Status.SOLVED and {t["worker"] for t in rep.tried} == {0}
+
+
+def test_daemon_with_a_local_and_a_remote_worker(planar):
+    """The real daemon (`metaplanner serve --workers 1`) and a `metaplanner worker` process
+    joined over Zenoh on loopback; the remote worker is killed mid-race."""
+    import threading
+
+    from metaplanner.protocol import obstacle_to_data
+    from tests.daemon_fixture import start_daemon
+
+    d = start_daemon("--workers", "1", "--policy", "fixed:RRT-cla")
+    proc = None
+    try:
+        with d.client() as c:
+            proc = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "metaplanner.cli",
+                    "worker",
+                    "--connect",
+                    d.endpoint,
+                    "--namespace",
+                    d.namespace,
+                ],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
+            assert _wait(lambda: [w["ready"] for w in c.stats()["workers"]] == [True, True], 90)
+            assert c.stats()["workers"][1].get("remote") is True
+            rep = c.plan(list(planar.start), list(planar.goal), deadline_ms=20_000)
+            assert rep["status"] == "solved" and {t["worker"] for t in rep["tried"]} == {0, 1}
+            trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
+            c.update_scene(
+                [{"op": "upsert", **{k: v for k, v in obstacle_to_data(o).items()}} for o in trap]
+            )
+            box: dict = {}
+            t = threading.Thread(
+                target=lambda: box.update(
+                    c.plan(list(planar.start), list(planar.goal), deadline_ms=3000)
+                )
+            )
+            t.start()
+            time.sleep(1.0)  # both workers are racing on a scene with no path
+            os.kill(proc.pid, signal.SIGKILL)
+            assert _wait(lambda: c.stats()["workers"][1].get("alive") is False, 10)
+            t.join(30)
+            assert box.get("status") == "timeout"  # answered, not hung
+            c.update_scene([{"op": "remove", "id": o.id} for o in trap])
+            rep = c.plan(list(planar.start), list(planar.goal), deadline_ms=20_000)
+            assert rep["status"] == "solved" and {t["worker"] for t in rep["tried"]} == {0}
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+        d.stop()
