@@ -872,6 +872,21 @@ class Roadmap:
             recheck_time_ms=(time.perf_counter() - t0) * 1000,
         )
 
+    def reject_motion(self, a: np.ndarray, b: np.ndarray) -> int:
+        """Delete the edges between the vertices at a and b: a path through them passed the
+        motion check but failed the dense re-check (SamPP's rule skips states), so queries must
+        not return it again. Returns the number of edges deleted."""
+        n, m = self._n, self._m
+        ia = np.flatnonzero(np.all(self._V[:n] == a, axis=1))
+        ib = np.flatnonzero(np.all(self._V[:n] == b, axis=1))
+        if len(ia) == 0 or len(ib) == 0:
+            return 0  # a start or goal attachment: nothing stored to delete
+        eu, ev = self._eu[:m], self._ev[:m]
+        drop = (np.isin(eu, ia) & np.isin(ev, ib)) | (np.isin(eu, ib) & np.isin(ev, ia))
+        if drop.any():
+            self._compact(np.ones(n, dtype=bool), ~drop, relabel=True)
+        return int(drop.sum())
+
     # -- views for the dashboard -------------------------------------------------------------
     @property
     def vertex_count(self) -> int:

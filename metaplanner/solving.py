@@ -21,8 +21,9 @@ log = logging.getLogger(__name__)
 
 #: Dense re-validation steps at resolution / DENSE_FACTOR, no SamPP skipping.
 DENSE_FACTOR = 2.0
-#: Paths rejected by the dense re-check before the solve gives up.
-MAX_REJECTIONS = 3
+#: Paths rejected by the dense re-check before the solve gives up (each retry is a new random
+#: tree, or a roadmap query without the edges that failed).
+MAX_REJECTIONS = 8
 
 
 def check_request(world: World, start: Any, goal: Any) -> tuple[Status, str] | None:
@@ -159,12 +160,17 @@ def solve(
         if chosen is not None:
             return result(Status.SOLVED, chosen, solve_ms, post_ms, raw.message)
         rejected += 1
-        log.warning("%s: path rejected by the dense re-check (%d)", spec.name, rejected)
+        log.info("%s: path rejected by the dense re-check (%d)", spec.name, rejected)
+        reject = getattr(planner, "reject_motion", None)
+        if reject is not None:  # a roadmap: drop the edges that failed, or it returns them again
+            for a, b in zip(path[:-1], path[1:], strict=True):
+                if not world.check_path_dense(np.array([a, b]), DENSE_FACTOR):
+                    reject(a, b)
         if rejected >= MAX_REJECTIONS or stop.reason() is not None:
             return result(
                 stop.reason() or Status.TIMEOUT,
                 _empty(world),
                 solve_ms,
                 post_ms,
-                f"{rejected} path(s) rejected by the dense re-check",
+                f"{rejected} path(s) rejected by the dense re-check (the arm's motion checks skip states the dense re-check does not)",
             )

@@ -509,3 +509,18 @@ def test_large_map_stays_compact():
     rm.query(lo / 2, hi / 2, np.random.default_rng(0), Stop(5.0))  # fills the query caches
     # 2,000 B a vertex (with ~10 edges each) would be 100 MB at 50,000 vertices
     assert rm.memory_bytes() / rm.vertex_count < 2_000
+
+
+def test_a_rejected_motion_is_removed_from_the_map(built, planar):
+    """After the dense re-check rejects a path, the solve drops its edges: they must be gone."""
+    world, rm, _ = built
+    r = rm.query(planar.start, planar.goal, np.random.default_rng(0), Stop(5.0))
+    assert r.status == Status.SOLVED and len(r.path) >= 4
+    a, b = r.path[1], r.path[2]  # an edge between two roadmap vertices
+    edges_before = rm.edge_count
+    assert rm.reject_motion(a, b) == 1
+    assert rm.edge_count == edges_before - 1
+    again = rm.query(planar.start, planar.goal, np.random.default_rng(0), Stop(5.0))
+    pairs = {(tuple(p), tuple(q)) for p, q in zip(again.path[:-1], again.path[1:], strict=True)}
+    assert (tuple(a), tuple(b)) not in pairs and (tuple(b), tuple(a)) not in pairs
+    assert rm.reject_motion(planar.start, a) == 0  # start is no vertex: nothing to delete
