@@ -4,6 +4,7 @@ it is labelled with."""
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import time
@@ -163,7 +164,7 @@ def solve(
         log.info("%s: path rejected by the dense re-check (%d)", spec.name, rejected)
         reject = getattr(planner, "reject_motion", None)
         if reject is not None:  # a roadmap: drop the edges that failed, or it returns them again
-            for a, b in zip(path[:-1], path[1:], strict=True):
+            for a, b in itertools.pairwise(path):
                 if not world.check_path_dense(np.array([a, b]), DENSE_FACTOR):
                     reject(a, b)
         if rejected >= MAX_REJECTIONS or stop.reason() is not None:

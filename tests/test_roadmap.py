@@ -513,7 +513,7 @@ def test_large_map_stays_compact():
 
 def test_a_rejected_motion_is_removed_from_the_map(built, planar):
     """After the dense re-check rejects a path, the solve drops its edges: they must be gone."""
-    world, rm, _ = built
+    _world, rm, _ = built
     r = rm.query(planar.start, planar.goal, np.random.default_rng(0), Stop(5.0))
     assert r.status == Status.SOLVED and len(r.path) >= 4
     a, b = r.path[1], r.path[2]  # an edge between two roadmap vertices
