@@ -67,6 +67,12 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
         help="a Zenoh JSON5 config (router mode, TLS, access control, other endpoints): the way to serve beyond loopback",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the supervisor's random choices")
+    p.add_argument("--rrd", metavar="FILE", help="record the races to a Rerun .rrd file (dashboard)")
+    p.add_argument(
+        "--rerun-connect",
+        metavar="URL",
+        help="stream the dashboard to a running Rerun viewer, e.g. rerun+http://127.0.0.1:9876/proxy",
+    )
     p.set_defaults(func=cmd_serve)
 
 
@@ -99,6 +105,17 @@ def cmd_serve(args: argparse.Namespace) -> int:
             # Ctrl-C in a terminal signals the whole process group: workers ignore SIGINT
             # (worker.process_main), so only this process handles it and ends them in order.
             sup = Supervisor(sup_config)
+            dashboard = None
+            if args.rrd or args.rerun_connect:  # the dashboard only observes the races
+                from adapters.dashboard import Dashboard
+                from metaplanner import app
+
+                dashboard = Dashboard.for_supervisor(
+                    sup,
+                    save_path=Path(args.rrd) if args.rrd else None,
+                    connect_url=args.rerun_connect,
+                    world=app.world_for(sup.scenario),
+                )
             server = ZenohServer(config, namespace)
             try:
                 server.open()  # a busy endpoint fails here, before workers start
@@ -134,7 +151,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         finally:
             print("metaplanner: shutting down", flush=True)
             remote.close()
-            server.close()  # token first, then the keys, open replies, workers, session
+            server.close()
+            if dashboard is not None:
+                dashboard.close()  # token first, then the keys, open replies, workers, session
     print("metaplanner: stopped", flush=True)
     return 0
 
