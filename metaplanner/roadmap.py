@@ -38,8 +38,10 @@ from metaplanner.world import World
 log = logging.getLogger(__name__)
 
 #: Samples drawn and validated per call to world.validity (one batched FK and collision pass
-#: instead of one per state). Fixed, so equal seeds give equal maps.
-_SAMPLE_BATCH = 64
+#: instead of one per state). Fixed, so equal seeds give equal maps. Small enough that a
+#: cancelled background build stops within a few milliseconds (the stop is polled between
+#: batches).
+_SAMPLE_BATCH = 16
 #: Vertices added since the last KD-tree build that are searched by brute force; the tree is
 #: rebuilt when this tail exceeds max(_KD_TAIL, tree size / 8) (amortised O(n log n) in all).
 _KD_TAIL = 128
@@ -58,7 +60,7 @@ _SEARCH_WIDENINGS = 3
 UNKNOWN, VALID = np.int8(0), np.int8(1)
 #: Edges re-checked per batched call of world.check_motions during a repair (the stop is
 #: polled between batches).
-_RECHECK_BATCH = 512
+_RECHECK_BATCH = 128
 #: Initial-state pairs checked per batched call while connecting the initial states.
 _CONNECT_BATCH = 64
 
