@@ -189,34 +189,23 @@ class BFMTParams(FMTParams):
 
 
 @dataclass(frozen=True)
-class KPIECE1Params(Params):
-    range: float = param(0.0, 0.0, 10000.0, "rad|m", _RANGE_DOC)
-    goal_bias: float = param(0.05, 0.0, 1.0, "", "probability of sampling the goal")
-    border_fraction: float = param(
-        0.9, 0.0, 1.0, "", "share of expansions from border cells of the projection grid"
-    )
-    failed_expansion_score_factor: float = param(
-        0.5, 0.0, 1.0, "", "factor applied to a cell's score after a failed expansion"
-    )
-
-
-@dataclass(frozen=True)
-class BKPIECE1Params(Params):
-    range: float = param(0.0, 0.0, 10000.0, "rad|m", _RANGE_DOC)
-    border_fraction: float = param(
-        0.9, 0.0, 1.0, "", "share of expansions from border cells of the projection grid"
-    )
-    failed_expansion_score_factor: float = param(
-        0.5, 0.0, 1.0, "", "factor applied to a cell's score after a failed expansion"
-    )
-
-
-@dataclass(frozen=True)
 class LBKPIECE1Params(Params):
     range: float = param(0.0, 0.0, 10000.0, "rad|m", _RANGE_DOC)
     border_fraction: float = param(
         0.9, 0.0, 1.0, "", "share of expansions from border cells of the projection grid"
     )
+
+
+@dataclass(frozen=True)
+class BKPIECE1Params(LBKPIECE1Params):
+    failed_expansion_score_factor: float = param(
+        0.5, 0.0, 1.0, "", "factor applied to a cell's score after a failed expansion"
+    )
+
+
+@dataclass(frozen=True)
+class KPIECE1Params(BKPIECE1Params):
+    goal_bias: float = param(0.05, 0.0, 1.0, "", "probability of sampling the goal")
 
 
 @dataclass(frozen=True)

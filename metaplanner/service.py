@@ -170,35 +170,28 @@ class Service:
             )
 
     def handle_scene(self, payload: bytes | None, send: Send) -> None:
-        once = self._once("scene", send)
-        if once is None:
-            return
-        try:
-            m.decode(payload, m.EmptyRequestMsg, allow_empty=True)
-            self.sup.call(self._scene_message).add_done_callback(
-                lambda f: self._bytes_done(f, once, "scene")
-            )
-        except m.Invalid as e:
-            self._note_error("scene", e.status.value, e.message)
-            once(_error_bytes(e.status.value, e.message), e.status.value)
-        except Exception as e:
-            log.exception("scene: request failed")
-            once(_error_bytes(Status.INTERNAL_ERROR.value, str(e)), Status.INTERNAL_ERROR.value)
+        self._handle_read("scene", payload, send, lambda: self.sup.call(self._scene_message))
 
     def handle_stats(self, payload: bytes | None, send: Send) -> None:
-        once = self._once("stats", send)
+        self._handle_read(
+            "stats", payload, send, lambda: self._stats_pool.submit(self._stats_message)
+        )
+
+    def _handle_read(
+        self, name: str, payload: bytes | None, send: Send, submit: Callable[[], Future]
+    ) -> None:
+        """A query with an empty payload whose answer is computed off the Zenoh callback."""
+        once = self._once(name, send)
         if once is None:
             return
         try:
             m.decode(payload, m.EmptyRequestMsg, allow_empty=True)
-            self._stats_pool.submit(self._stats_message).add_done_callback(
-                lambda f: self._bytes_done(f, once, "stats")
-            )
+            submit().add_done_callback(lambda f: self._bytes_done(f, once, name))
         except m.Invalid as e:
-            self._note_error("stats", e.status.value, e.message)
+            self._note_error(name, e.status.value, e.message)
             once(_error_bytes(e.status.value, e.message), e.status.value)
         except Exception as e:
-            log.exception("stats: request failed")
+            log.exception("%s: request failed", name)
             once(_error_bytes(Status.INTERNAL_ERROR.value, str(e)), Status.INTERNAL_ERROR.value)
 
     def handle_scene_update(self, payload: bytes | None, send: Send | None = None) -> None:

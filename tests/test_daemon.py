@@ -338,12 +338,13 @@ def _valid(robot, reply_or_scene: dict, path) -> bool:
 
 
 def test_serve_prints_where_it_listens_and_what_it_serves(daemon: Daemon):
+    # the token is declared just before the lines are printed: wait for the pump to see them
+    end = time.monotonic() + 20.0
+    want = (daemon.endpoint, "'planar-2link-spheres'", f"{daemon.namespace}/alive")
+    while not all(w in "".join(daemon.out) for w in want) and time.monotonic() < end:
+        time.sleep(0.05)
     out = "".join(daemon.out)
-    assert (
-        daemon.endpoint in out
-        and "'planar-2link-spheres'" in out
-        and f"{daemon.namespace}/alive" in out
-    )
+    assert all(w in out for w in want), out
 
 
 def test_plan_is_solved_with_a_valid_path_and_a_reply_that_follows_the_schema(
