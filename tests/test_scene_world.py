@@ -11,6 +11,22 @@ def sphere(r: float) -> Shape:
     return Shape("sphere", radius=r)
 
 
+def _assert_prefilter_matches_plain_fcl(robot, scene, rng, count: int, z_spread: float) -> None:
+    """Scatter `count` small spheres near the arm's plane, then compare the world's batched
+    validity with pairwise FCL on 300 random configurations (both kinds must occur)."""
+    for k in range(count):
+        pose = Pose(tuple(rng.uniform(-2.5, 2.5, 3) * [1, 1, z_spread]))
+        scene.apply(
+            Mutation(MutationOp.UPSERT, f"x{k}", sphere(float(rng.uniform(0.02, 0.08))), pose)
+        )
+    w = CollisionWorld(robot, scene)
+    q = rng.uniform(robot.lower, robot.upper, (300, 2))
+    ok = w.validity(q, stop_at_first=False)
+    truth = np.array([not independent_collisions(robot, scene, qi[None, :]) for qi in q])
+    assert (ok == truth).all()
+    assert 0.05 < ok.mean() < 0.95  # the sample really has both kinds
+
+
 def test_mutations_bump_the_version_and_apply_atomically():
     s = Scene([Obstacle("a", sphere(0.1), Pose((1.0, 0.0, 0.0)))])
     assert s.version == 0
@@ -55,21 +71,7 @@ def test_bounding_sphere_pass_agrees_with_plain_fcl(planar, count):
     """The batched pre-filter must never hide a collision: compare with pairwise FCL."""
     scene = planar.scene()
     rng = np.random.default_rng(3)
-    for k in range(count):
-        scene.apply(
-            Mutation(
-                MutationOp.UPSERT,
-                f"x{k}",
-                sphere(float(rng.uniform(0.02, 0.08))),
-                Pose(tuple(rng.uniform(-2.5, 2.5, 3) * [1, 1, 0.02])),
-            )
-        )
-    w = CollisionWorld(planar.robot, scene)
-    q = rng.uniform(planar.robot.lower, planar.robot.upper, (300, 2))
-    ok = w.validity(q, stop_at_first=False)
-    truth = np.array([not independent_collisions(planar.robot, scene, qi[None, :]) for qi in q])
-    assert (ok == truth).all()
-    assert 0.05 < ok.mean() < 0.95  # the sample really has both kinds
+    _assert_prefilter_matches_plain_fcl(planar.robot, scene, rng, count, z_spread=0.02)
 
 
 def test_motion_check_finds_an_obstacle_between_valid_ends(planar):
@@ -123,18 +125,4 @@ def test_box_pass_agrees_with_plain_fcl_for_a_mesh_part(planar, count):
     robot = Robot.build("slab-arm", [], parts)
     scene = planar.scene()
     rng = np.random.default_rng(11)
-    for k in range(count):
-        scene.apply(
-            Mutation(
-                MutationOp.UPSERT,
-                f"x{k}",
-                sphere(float(rng.uniform(0.02, 0.08))),
-                Pose(tuple(rng.uniform(-2.5, 2.5, 3) * [1, 1, 0.1])),
-            )
-        )
-    w = CollisionWorld(robot, scene)
-    q = rng.uniform(robot.lower, robot.upper, (300, 2))
-    ok = w.validity(q, stop_at_first=False)
-    truth = np.array([not independent_collisions(robot, scene, qi[None, :]) for qi in q])
-    assert (ok == truth).all()
-    assert 0.05 < ok.mean() < 0.95
+    _assert_prefilter_matches_plain_fcl(robot, scene, rng, count, z_spread=0.1)
