@@ -176,6 +176,9 @@ REACH_AFTER_MS = 50.0
 #: The largest grid labelled (states): the 2-DOF doors have 3,000-50,000; at a few
 #: microseconds per state 200,000 take well under a second on the supervisor's own thread.
 REACH_MAX_STATES = 200_000
+#: Allocation requests the races keep (one per distinct cores, deadline, roadmap readiness
+#: and statistics context): per-query deadlines and scene configurations must not grow it.
+RACE_MAX_REQUESTS = 1000
 #: At most this many jobs per race are sent to cores whose job ended early (work-conserving
 #: races): enough to keep both cores busy through a run of quick failures (an arm that gives
 #: up, a roadmap that cannot connect), few enough that an arm failing at once on every seed
@@ -348,3 +351,11 @@ QUERY_RETRY_FIRST_S = 0.02
 QUERY_RETRY_MAX_S = 0.5
 #: How long the client looks for the daemon's liveliness token before it gives up [s].
 QUERY_ALIVE_CHECK_S = 0.25
+#: Query-aware statistics (race/contexts.py; the shrinkage is policies.base's
+#: CONTEXT_PRIOR_SAMPLES).
+#: Obstacle positions [m] and quaternion components are rounded to these steps for the scene
+#: configuration's signature: a pillar moved by a few millimetres (a track's noise) keeps its
+#: statistics, one moved by a door's width is a new configuration, and one moved back finds
+#: its old statistics again.
+CONTEXT_POSITION_STEP_M = 0.05
+CONTEXT_QUATERNION_STEP = 0.05

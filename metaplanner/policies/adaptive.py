@@ -26,8 +26,8 @@ class AdaptiveConfig:
     """Knobs of the adaptive policy (all have defaults; `adaptive:key=value,...` sets them).
 
     explore_every: forced-exploration floor [queries]: a candidate (single-query arm, or the
-        roadmap query when ready) not run in this many queries of a context gets one core
-        of the next query (the stalest one, one per query). 0 disables the floor.
+        roadmap query when ready) not run in this many queries of the pooled context gets
+        one core of the next query (the stalest one, one per query). 0 disables the floor.
     p_tolerance: allocations whose expected P(path within T) is within this of the best are
         tie-broken by the race's expected time capped at T (then by more distinct arms).
     grow_loss: a core goes to roadmap growth whenever that lowers P by at most this much.
@@ -41,6 +41,9 @@ class AdaptiveConfig:
         ms of Python, which the decisions thread draws ahead of the races.
     max_enumerated: score every multiset of jobs up to this many; above, build it greedily
         (the objective is submodular, see hedging.py).
+    query_aware: True = estimate from the query's own context (this scene configuration and
+        kind of query, race/contexts.py) shrunk toward the broader ones as its evidence
+        allows; False = from the pooled context alone (every query of the scenario alike).
     """
 
     explore_every: int = 25
@@ -50,6 +53,7 @@ class AdaptiveConfig:
     thompson: bool = True
     draws: int = 24
     max_enumerated: int = 256
+    query_aware: bool = True
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -162,7 +166,7 @@ class AdaptivePolicy(PolicyBase):
             assert req.roadmap_arm is not None
             jobs.append(Job("roadmap_grow", req.roadmap_arm))
         forced = self._explore(req, jobs, cands, look, rng)
-        self._note_run(req.context, jobs)
+        self._note_run(req.pooled_context, jobs)
         p, t = (float(v[0]) for v in look.score(_counts(jobs, cands)))
         decision.update(
             jobs=[str(j) for j in jobs],
@@ -170,7 +174,7 @@ class AdaptivePolicy(PolicyBase):
             expected_ms=round(t, 3),
             forced_exploration=forced,
             draws=len(look.weights),
-            regimes=len(req.estimation_contexts()),
+            contexts={c: round(w, 3) for c, w in self._contexts(req, stats)},
         )
         self.last_decision = decision
         if forced:
@@ -209,7 +213,7 @@ class AdaptivePolicy(PolicyBase):
         untried = self._untried(req, cands, stats)
         best = self._rank(look, np.asarray([c for _, c in options]), untried, rng)
         k = next(k for k, c in options if tuple(c) == best.counts)
-        self._note_run(req.context, [cands[k]], count_query=False)
+        self._note_run(req.pooled_context, [cands[k]], count_query=False)
         return cands[k]
 
     # -- parts -----------------------------------------------------------------------------
@@ -229,14 +233,18 @@ class AdaptivePolicy(PolicyBase):
     ) -> Outlook:
         keys = [j.stats_key or "" for j in cands]
         draw_rng = rng if self.config.thompson else None
-        ctxs = req.estimation_contexts()
+        ctxs = self._contexts(req, stats)
         return outlook(stats, keys, ctxs, req.deadline_ms, self.config.draws, draw_rng)
 
-    @staticmethod
+    def _contexts(
+        self, req: AllocationRequest, stats: TimeToSolutionStats
+    ) -> tuple[tuple[str, float], ...]:
+        return req.estimation_contexts(stats, pooled=not self.config.query_aware)
+
     def _untried(
-        req: AllocationRequest, cands: Sequence[Job], stats: TimeToSolutionStats
+        self, req: AllocationRequest, cands: Sequence[Job], stats: TimeToSolutionStats
     ) -> np.ndarray:
-        ctxs = [c for c, _ in req.estimation_contexts()]
+        ctxs = [c for c, _ in self._contexts(req, stats)]
         return np.asarray(
             [not any(stats.has_data(j.stats_key or "", c) for c in ctxs) for j in cands]
         )
@@ -311,8 +319,8 @@ class AdaptivePolicy(PolicyBase):
         every = self.config.explore_every
         if every == 0:
             return None
-        q = self._queries.get(req.context, 0)
-        last = self._last_run.get(req.context, {})
+        q = self._queries.get(req.pooled_context, 0)
+        last = self._last_run.get(req.pooled_context, {})
         eligible = [j for j in cands if j.kind == "solve" or req.roadmap_ready]
         running = {j.stats_key for j in jobs}
         stale = [

@@ -21,6 +21,13 @@ if TYPE_CHECKING:
 JobKind = Literal["solve", "roadmap_query", "roadmap_grow"]
 JOB_KINDS: tuple[JobKind, ...] = ("solve", "roadmap_query", "roadmap_grow")
 
+#: Query-aware statistics (metaplanner.race.contexts): a narrower context (this scene
+#: configuration, this kind of query) is trusted with weight n / (n + CONTEXT_PRIOR_SAMPLES), n its effective
+#: samples of every arm together, the rest of the estimate coming from the broader context
+#: (shrinkage toward the pooled estimate): a race records about two samples, so after about
+#: four races of its own kind a context carries half the estimate.
+CONTEXT_PRIOR_SAMPLES = 8.0
+
 #: Suffix of the statistics key under which a roadmap arm's *query* times are kept, so they
 #: never mix with a single-shot solve (build + query) of the same arm.
 ROADMAP_QUERY_SUFFIX = "/query"
@@ -71,6 +78,10 @@ class AllocationRequest:
     regimes: when the query's regime is not known, the contexts it may belong to with prior
         weights (e.g. the scene's earlier configurations); the estimates then average over
         them. Empty: the regime is known, it is `context`.
+    fallbacks: broader contexts than `context`, narrowest first, the last the pooled one
+        (e.g. "scenario@scene-configuration", then "scenario"): every sample is recorded in
+        each of them too, and the estimates shrink toward them while `context` holds little
+        evidence (see estimation_contexts).
     """
 
     cores: int
@@ -80,6 +91,7 @@ class AllocationRequest:
     roadmap_arm: str | None = None
     roadmap_ready: bool = False
     regimes: tuple[tuple[str, float], ...] = ()
+    fallbacks: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if isinstance(self.cores, bool) or not isinstance(self.cores, int) or self.cores < 1:
@@ -93,17 +105,50 @@ class AllocationRequest:
             raise ValueError("an allocation request needs at least one arm or a ready roadmap")
         if self.roadmap_ready and not self.roadmap_arm:
             raise ValueError("roadmap_ready without a roadmap_arm")
+        object.__setattr__(self, "fallbacks", tuple(str(c) for c in self.fallbacks))
+        if self.context in self.fallbacks or len(set(self.fallbacks)) != len(self.fallbacks):
+            raise ValueError("fallbacks must be distinct from each other and the context")
         object.__setattr__(self, "regimes", tuple((str(c), float(w)) for c, w in self.regimes))
         for c, w in self.regimes:
             if not (math.isfinite(w) and w > 0):
                 raise ValueError(f"regime {c!r}: weight must be finite and > 0, got {w!r}")
 
-    def estimation_contexts(self) -> tuple[tuple[str, float], ...]:
-        """The contexts the estimates come from, with weights summing to 1."""
-        if not self.regimes:
+    @property
+    def recording_contexts(self) -> tuple[str, ...]:
+        """Where a sample of this request is recorded: its context and every broader one."""
+        return (self.context, *self.fallbacks)
+
+    @property
+    def pooled_context(self) -> str:
+        """The broadest context (the one a policy blind to the query's kind would use)."""
+        return self.fallbacks[-1] if self.fallbacks else self.context
+
+    def estimation_contexts(
+        self, stats: TimeToSolutionStats | None = None, pooled: bool = False
+    ) -> tuple[tuple[str, float], ...]:
+        """The contexts the estimates come from, with weights summing to 1.
+
+        With regimes: those. With fallbacks (and the statistics to weigh them): shrinkage
+        from the narrowest context outward, each trusted with n / (n + CONTEXT_PRIOR_SAMPLES)
+        of what the narrower ones left, n its effective samples, the pooled context taking
+        the rest; a context with no evidence gets no weight. pooled: the pooled context
+        alone (a policy that ignores the query's kind)."""
+        if self.regimes:
+            total = sum(w for _, w in self.regimes)
+            return tuple((c, w / total) for c, w in self.regimes)
+        if pooled:
+            return ((self.pooled_context, 1.0),)
+        if not self.fallbacks or stats is None:
             return ((self.context, 1.0),)
-        total = sum(w for _, w in self.regimes)
-        return tuple((c, w / total) for c, w in self.regimes)
+        out, left = [], 1.0
+        for c in self.recording_contexts[:-1]:
+            n = stats.context_samples(c)
+            w = left * n / (n + CONTEXT_PRIOR_SAMPLES)
+            if w > 1e-3:
+                out.append((c, w))
+                left -= w
+        out.append((self.pooled_context, left))
+        return tuple(out)
 
     def with_deadline(self, deadline_ms: float) -> AllocationRequest:
         """The same request with less time (a later round or a refill of one race)."""
@@ -132,7 +177,10 @@ class JobOutcome:
 
 
 def record_race(
-    stats: TimeToSolutionStats, req: AllocationRequest, outcomes: Sequence[JobOutcome]
+    stats: TimeToSolutionStats,
+    req: AllocationRequest,
+    outcomes: Sequence[JobOutcome],
+    contexts: Sequence[str] | None = None,
 ) -> None:
     """Record one race in the statistics, with the censoring rules in one place.
 
@@ -140,20 +188,25 @@ def record_race(
     timeout -> censored at max(duration, its budget); failed -> censored at its budget (it
     would not have solved within the time it had); the budget is the time the job was given
     (less than the deadline in a later round). void and roadmap_grow jobs give no sample.
+    Each sample goes into every one of `contexts` (default: the request's context and its
+    fallbacks; the races also record into contexts the request left out for lack of data).
     """
+    where = req.recording_contexts if contexts is None else tuple(contexts)
     for o in outcomes:
         key = o.job.stats_key
         if key is None or o.status == "void":
             continue
         budget = req.deadline_ms if o.budget_ms is None else o.budget_ms
         if o.status == "solved":
-            stats.record(key, req.context, o.duration_ms, censored=False)
+            duration, censored = o.duration_ms, False
         elif o.status == "cancelled":
-            stats.record(key, req.context, o.duration_ms, censored=True)
+            duration, censored = o.duration_ms, True
         elif o.status in ("timeout", "failed"):
-            stats.record(key, req.context, max(o.duration_ms, budget), censored=True)
+            duration, censored = max(o.duration_ms, budget), True
         else:
             raise ValueError(f"unknown job status {o.status!r}")
+        for context in where:
+            stats.record(key, context, duration, censored)
 
 
 class Policy(Protocol):

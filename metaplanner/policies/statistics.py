@@ -16,7 +16,7 @@ Keys: `arm` is the name statistics are kept under (an arm name, or a roadmap que
 from __future__ import annotations
 
 import math
-from collections import deque
+from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -66,6 +66,10 @@ class StatsConfig:
         assumed to solve at once, so Thompson sampling tries it first).
     prior_weight: weight of that pseudo-event in posterior draws (the Dirichlet-process
         concentration; default 1.0, one pseudo-sample). Point estimates ignore it.
+    max_contexts: contexts kept; recording into a new one beyond this forgets the context
+        recorded into least recently (a scene that keeps moving makes a new scene context
+        for every configuration: memory stays bounded, the pooled context, recorded into
+        by every race, is never the one forgotten).
     """
 
     forgetting: float = 0.99
@@ -73,6 +77,7 @@ class StatsConfig:
     max_samples: int = 512
     prior_ms: float = 0.0
     prior_weight: float = 1.0
+    max_contexts: int = 64
 
     def __post_init__(self) -> None:
         if not 0.0 < self.forgetting <= 1.0:
@@ -85,6 +90,8 @@ class StatsConfig:
             raise ValueError(f"prior_ms must be finite and >= 0, got {self.prior_ms!r}")
         if not (math.isfinite(self.prior_weight) and self.prior_weight > 0.0):
             raise ValueError(f"prior_weight must be finite and > 0, got {self.prior_weight!r}")
+        if self.max_contexts < 1:
+            raise ValueError(f"max_contexts must be >= 1, got {self.max_contexts!r}")
 
     @classmethod
     def with_half_life(cls, half_life_samples: float, **kwargs: float | int) -> StatsConfig:
@@ -198,6 +205,8 @@ class TimeToSolutionStats:
         self.config = config or StatsConfig()
         self._series: dict[tuple[str, str], _Series] = {}
         self._context_clock: dict[str, int] = {}
+        #: arms with data per context, least recently recorded context first
+        self._arms: OrderedDict[str, set[str]] = OrderedDict()
 
     # -- recording -----------------------------------------------------------------------
 
@@ -209,6 +218,10 @@ class TimeToSolutionStats:
         if s is None:
             n = self.config.max_samples
             s = self._series[key] = _Series(deque(maxlen=n), deque(maxlen=n))
+        self._arms.setdefault(context, set()).add(arm)
+        self._arms.move_to_end(context)
+        while len(self._arms) > self.config.max_contexts:
+            self.clear_context(next(iter(self._arms)))
         clock = self._context_clock.get(context, 0) + 1
         self._context_clock[context] = clock
         s.samples.append(sample)
@@ -219,8 +232,8 @@ class TimeToSolutionStats:
 
     def clear_context(self, context: str) -> None:
         """Forget every arm's samples for one context."""
-        for key in [k for k in self._series if k[1] == context]:
-            del self._series[key]
+        for arm in self._arms.pop(context, ()):
+            self._series.pop((arm, context), None)
         self._context_clock.pop(context, None)
 
     # -- reading -------------------------------------------------------------------------
@@ -252,6 +265,16 @@ class TimeToSolutionStats:
         """Sum of the forgetting weights: how many samples the estimate is worth (shrinks
         while other arms of the context are run, with scope "context")."""
         return float(self.weights(arm, context).sum())
+
+    def context_samples(self, context: str) -> float:
+        """Effective samples of every arm in one context together: how much evidence the
+        context holds (what a narrower context's estimate is trusted by, see
+        `policies.base.AllocationRequest.estimation_contexts`)."""
+        return sum(self.effective_samples(a, context) for a in self._arms.get(context, ()))
+
+    def contexts(self) -> list[str]:
+        """Contexts with data, least recently recorded first."""
+        return list(self._arms)
 
     def has_data(self, arm: str, context: str) -> bool:
         return (arm, context) in self._series

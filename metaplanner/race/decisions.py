@@ -145,19 +145,25 @@ class Decisions:
                 return None
 
     def record(
-        self, policy: PolicyBase, req: AllocationRequest, outcomes: Sequence[JobOutcome]
+        self,
+        policy: PolicyBase,
+        req: AllocationRequest,
+        outcomes: Sequence[JobOutcome],
+        contexts: tuple[str, ...] = (),
     ) -> None:
-        """A race's outcomes: into the statistics, to the policy, to the thread's replica."""
-        record_race(self.stats, req, outcomes)
+        """A race's outcomes: into the statistics (in `contexts`; none given: the request's
+        own), to the policy, to the thread's replica."""
+        record_race(self.stats, req, outcomes, contexts or None)
         self._epoch += 1
         e = self._entry(policy)
+        item = (e if e.ahead else None, req, tuple(outcomes), contexts or None)
         if e.ahead:  # the thread may be deciding with it: it tells the policy itself
-            self._inbox.put((e, req, tuple(outcomes)))
+            self._inbox.put(item)
             return
         with e.lock:
             policy.observe(req, outcomes)
         if self._thread is not None:
-            self._inbox.put((None, req, tuple(outcomes)))
+            self._inbox.put(item)
 
     @property
     def size(self) -> int:
@@ -195,8 +201,8 @@ class Decisions:
             while True:  # every record that waits, before deciding on them
                 if item is None:
                     return
-                e, req, outcomes = item
-                record_race(self._replica, req, outcomes)
+                e, req, outcomes, contexts = item
+                record_race(self._replica, req, outcomes, contexts)
                 epoch += 1
                 if e is not None:
                     with e.lock:
@@ -246,7 +252,7 @@ def _info(
     if isinstance(own, dict) and "predicted_p_deadline" in own:
         return {**own, "policy": policy.name}
     keys = [j.stats_key for j in jobs if j.stats_key is not None]
-    p = point_prediction(stats, keys, req.estimation_contexts(), req.deadline_ms)
+    p = point_prediction(stats, keys, req.estimation_contexts(stats), req.deadline_ms)
     return {
         "jobs": [str(j) for j in jobs],
         "predicted_p_deadline": round(p, 6),

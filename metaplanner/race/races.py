@@ -73,6 +73,7 @@ from metaplanner.constants import (
     RACE_MAX_POLICIES,
     RACE_MAX_QUEUED,
     RACE_MAX_REFILLS,
+    RACE_MAX_REQUESTS,
     RACE_MIN_JOB_BUDGET_MS,
     RACE_MIN_ROUND_S,
     RACE_PREEMPT_MIN_GAIN_S,
@@ -88,6 +89,7 @@ from metaplanner.policies.base import AllocationRequest, Job, JobOutcome, Policy
 from metaplanner.race import records, wire
 from metaplanner.race.background import Background
 from metaplanner.race.combiner import Combiner
+from metaplanner.race.contexts import QueryContexts
 from metaplanner.race.decisions import Decisions
 from metaplanner.race.events import Observers
 from metaplanner.race.latency import Latencies
@@ -136,9 +138,11 @@ class Races:
             counters.setdefault(k, 0)
         self.current: Race | None = None
         self.ended_at = 0.0  # perf_counter: the last race replied
-        self._requests: dict[tuple[int, float, bool], AllocationRequest] = {}
+        #: allocation requests by what they say, oldest first (at most RACE_MAX_REQUESTS)
+        self._requests: dict[tuple[Any, ...], AllocationRequest] = {}
         self._rids = itertools.count(1)
         self.last_decision: dict[str, Any] = {}  # the latest race's (the API's stats)
+        self.contexts = QueryContexts(context, scene, world)
         self.reach = ReachabilityOracle(world, lambda fn: combiner.submit(("call", fn, Future())))
         self.reach.on_ready = self._reach_ready
         self.reach.enabled &= reachability
@@ -270,9 +274,11 @@ class Races:
         if not live:
             self.refuse(fut, req, Status.INTERNAL_ERROR, "no worker is running (see the log)")
             return
-        key = (len(live), float(req.deadline_ms), self._bg.ready)
+        qc = self.contexts.of(req.start, req.goal, self._known_context)
+        key = (len(live), float(req.deadline_ms), self._bg.ready, qc.context, qc.fallbacks)
         alloc = self._requests.get(key) or self._new_request(*key)
         race = Race(next(self._rids), req, fut, submitted, now, w.deadline, alloc, policy)
+        race.contexts = qc.recording
         self.current = race
         self.counters["races"] += 1
         try:
@@ -308,12 +314,20 @@ class Races:
         if race is not None and not race.done and not race.suspended:
             self._answer_unreachable(race)
 
-    def _new_request(self, cores: int, deadline_ms: float, ready: bool) -> AllocationRequest:
+    def _new_request(
+        self, cores: int, deadline_ms: float, ready: bool, context: str, fallbacks: tuple[str, ...]
+    ) -> AllocationRequest:
         """What the policy is told: one (validated, hashable) object per distinct request."""
-        alloc = AllocationRequest(cores, deadline_ms, self.arms, self.context, self._bg.arm, ready)
-        if len(self._requests) < 1000:  # deadlines chosen per query must not grow it
-            self._requests[(cores, deadline_ms, ready)] = alloc
+        alloc = AllocationRequest(
+            cores, deadline_ms, self.arms, context, self._bg.arm, ready, fallbacks=fallbacks
+        )
+        self._requests[(cores, deadline_ms, ready, context, fallbacks)] = alloc
+        while len(self._requests) > RACE_MAX_REQUESTS:  # per-query deadlines must not grow it
+            self._requests.pop(next(iter(self._requests)))
         return alloc
+
+    def _known_context(self, context: str) -> bool:
+        return self.decisions.stats.context_samples(context) > 0
 
     def _abort(self, race: Race, status: Status, error: str) -> None:
         """A query found bad after its jobs were sent: they are cancelled, nothing of the race
@@ -595,7 +609,7 @@ class Races:
         """Record the race once every job has reported (losers' censored times included)."""
         if race.jobs or race.refused:
             return
-        self.decisions.record(race.policy, race.alloc, race.outcomes)
+        self.decisions.record(race.policy, race.alloc, race.outcomes, race.contexts)
         if self._obs:  # the event's data is only built for someone
             self._obs.emit(
                 "race_recorded",

@@ -39,6 +39,7 @@ class Race:
     distrusted: set[int] = field(default_factory=set)  # slots whose path was a lie
     suspended: bool = False  # preempted: waiting in the queue to resume
     evidence: str = ""  # the roadmap's reason it could not connect start and goal, if it said
+    contexts: tuple[str, ...] = ()  # where its samples are recorded (race/contexts.py)
 
 
 def outcome(result: wire.Result) -> JobStatus:
@@ -65,6 +66,7 @@ def started(race: Race) -> dict[str, Any]:
         "goal": list(req.goal),
         "deadline_ms": req.deadline_ms,
         "policy": race.policy.name,
+        "context": race.alloc.context,
         "decision": race.decision,
         "started": race.started,
         "jobs": [
