@@ -137,6 +137,9 @@ class ObservationService:
         e = f.exception()
         if e is None:
             return
+        if self._stop.is_set():  # queued before the close, refused by the stopping supervisor
+            log.debug("observations: a track update left at shutdown: %s", e)
+            return
         with self._lock:
             self._scene_errors += 1
         if isinstance(e, SceneError):  # e.g. a client removed a tracked obstacle itself

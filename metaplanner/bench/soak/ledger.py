@@ -54,6 +54,8 @@ class Ledger:
     not_connected: int = 0
     statuses: Counter = field(default_factory=Counter)
     lost_examples: list[str] = field(default_factory=list)
+    #: the first late plan replies: round trip, deadline, status, the daemon's race time
+    late_examples: list[str] = field(default_factory=list)
     #: (phase, round trip [ms], deadline [ms], solved) of every plan of the load clients
     plans: list[tuple[str, float, float, bool]] = field(default_factory=list)
     #: (epoch, scene_version, path, source) of every solved reply and published path

@@ -281,5 +281,6 @@ def _summary(
         "daemon_alive": bool(alive),
         "statuses": dict(sorted(led.statuses.items())),
         "lost_examples": led.lost_examples,
+        "late_examples": led.late_examples,
         "colliding_examples": checker.colliding[:5],
     }

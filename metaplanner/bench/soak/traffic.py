@@ -86,6 +86,13 @@ def plan_once(
     solved = doc.get("status") == "solved"
     if rtt > deadline_ms / 1000 + LATE_MARGIN_S:
         sh.ledger.count(late=1)
+        with sh.ledger.lock:
+            if len(sh.ledger.late_examples) < 20:
+                sh.ledger.late_examples.append(
+                    f"{rid}: {rtt * 1000:.0f} ms for a {deadline_ms:g} ms deadline, "
+                    f"{doc.get('status')}, race {doc.get('time_ms')} ms, sent at "
+                    f"{time.monotonic() - rtt - sh.ledger.started:.1f} s"
+                )
     with sh.ledger.lock:
         sh.ledger.plans.append((sh.phase[0], rtt * 1000, deadline_ms, solved))
     if solved and doc.get("path"):
