@@ -218,6 +218,15 @@ RESPAWN_BACKOFF_MAX_S = 5.0
 #: for the GIL to trip a running job's cancel token (library notes: about 1 ms cancel latency
 #: at 0.0002 s against about 10 ms at the default 0.005 s).
 WORKER_SWITCH_INTERVAL_S = 0.0002
+#: Niceness added to local worker processes: they plan at 100 % of every core, while the
+#: supervisor must wake at each race's deadline, hand out the next job and reply; on a machine
+#: with no spare core (2 cores, 2 workers, clients beside them) the scheduler's fair share
+#: otherwise lets a deadline's reply wait behind the workers' time slices.
+WORKER_NICE = 5
+#: A plan the supervisor has not answered this long after its deadline [s] is answered
+#: `timeout` by the service's watchdog (service/watchdog.py): a client waits at most its
+#: deadline plus this (and the transport), even while the supervisor's thread is held.
+PLAN_REPLY_GRACE_S = 0.05
 #: How long closing waits for a worker process to end after "shutdown" before it is
 #: terminated, then killed [s].
 WORKER_CLOSE_TIMEOUT_S = 3.0

@@ -30,7 +30,7 @@ from typing import Any, Protocol
 
 import msgspec
 
-from metaplanner.constants import WORKER_SWITCH_INTERVAL_S
+from metaplanner.constants import WORKER_NICE, WORKER_SWITCH_INTERVAL_S
 from metaplanner.planning.cancel import CancelToken
 from metaplanner.planning.results import Status
 from metaplanner.race.environment import EnvironmentFactory, RaceEnvironment
@@ -269,6 +269,8 @@ def process_main(conn: Any, init_bytes: bytes, environment: EnvironmentFactory) 
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon decides when workers end
+    with contextlib.suppress(OSError):  # below the supervisor: it must answer on time
+        os.nice(WORKER_NICE)
     logging.basicConfig(
         level=logging.WARNING, format=f"%(levelname)s worker[{os.getpid()}] %(name)s: %(message)s"
     )

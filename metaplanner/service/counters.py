@@ -35,6 +35,7 @@ class Counters:
             "trigger": {"received": 0, "invalid": 0},
         }
         self._plan_statuses: dict[str, int] = {}
+        self._watchdog = 0  # plans answered by the watchdog (service/watchdog.py)
         self._errors = 0  # replies and puts with a status other than solved / timeout / applied
         self._invalid = 0  # messages that failed validation, on every key
         self._recent: deque[dict[str, Any]] = deque(maxlen=RECENT_ERRORS)
@@ -59,6 +60,11 @@ class Counters:
     def plan_status(self, status: str) -> None:
         with self._lock:
             self._plan_statuses[status] = self._plan_statuses.get(status, 0) + 1
+
+    def watchdog_reply(self) -> None:
+        """A plan answered `timeout` by the watchdog: the supervisor was late."""
+        with self._lock:
+            self._watchdog += 1
 
     def put(self, key: str, event: str) -> None:
         """A put on `key` was received, applied or invalid."""
@@ -106,7 +112,7 @@ class Counters:
     def snapshot(self, dropped_triggers: int) -> dict[str, Any]:
         """queries / replies over every queryable (equal when nothing is in flight), errors
         (replies and puts with a status other than solved, timeout, applied), dropped
-        triggers, and the same per key."""
+        triggers, plans the watchdog answered, and the same per key."""
         with self._lock:
             per_key = {k: dict(v) for k, v in self._queries.items()}
             return {
@@ -122,4 +128,5 @@ class Counters:
                     **{name: counts() for name, counts in self._put_sources.items()},
                 },
                 "plan_statuses": dict(self._plan_statuses),
+                "plan_watchdog_replies": self._watchdog,
             }

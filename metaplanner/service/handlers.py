@@ -177,3 +177,4 @@ class Service:
             except Exception:
                 log.exception("closing the supervisor failed")
         self.requests.answer_all("the daemon shut down before this request was answered")
+        self._plans.close()

@@ -4,13 +4,16 @@ completion (the supervisor thread), so a transport callback never waits for a so
 from __future__ import annotations
 
 import logging
+import time
 from concurrent.futures import Future
 
+from metaplanner.constants import PLAN_REPLY_GRACE_S
 from metaplanner.planning.results import Status
 from metaplanner.race.supervisor import PlanReply, PlanRequest
 from metaplanner.service import messages as m
 from metaplanner.service.counters import OK_STATUSES
 from metaplanner.service.replies import Once, Send, Shared, plan_error
+from metaplanner.service.watchdog import DeadlineWatchdog
 
 log = logging.getLogger(__name__)
 
@@ -26,6 +29,7 @@ class PlanQueries:
             shared.counters,
             shared.version,
         )
+        self.watchdog = DeadlineWatchdog()
 
     def handle(self, payload: bytes | None, send: Send) -> None:
         once = self._requests.open("plan", send)
@@ -40,7 +44,9 @@ class PlanQueries:
             req = PlanRequest(
                 q.start, q.goal, msg.deadline_ms or m.DEFAULT_DEADLINE_MS, msg.id, msg.policy
             )
+            due = time.monotonic() + req.deadline_ms / 1000.0 + PLAN_REPLY_GRACE_S
             self.sup.plan(req).add_done_callback(lambda f: self._done(f, once, req))
+            self.watchdog.watch(due, once, lambda: self._late(once, req))
         except m.Invalid as e:
             rid = m.request_id(payload)
             self._counters.error("plan", e.status.value, e.message, rid)
@@ -82,7 +88,21 @@ class PlanQueries:
             self._counters.error("plan", msg.status, msg.error or "", req.id)
         self._reply(once, msg)
 
-    def _reply(self, once: Once, msg: m.PlanReplyMsg) -> None:
+    def _late(self, once: Once, req: PlanRequest) -> bool:
+        """The watchdog's reply: the deadline passed and the supervisor has not answered."""
+        error = (
+            "no path by the deadline (answered by the daemon's watchdog "
+            f"{PLAN_REPLY_GRACE_S * 1000:g} ms after it: the planner was held up)"
+        )
+        sent = self._reply(once, plan_error(Status.TIMEOUT, error, req.id, self._version.value))
+        if sent:
+            self._counters.watchdog_reply()
+        return sent
+
+    def close(self) -> None:
+        self.watchdog.close()
+
+    def _reply(self, once: Once, msg: m.PlanReplyMsg) -> bool:
         try:
             data = m.to_bytes(msg)
         except Exception as e:  # e.g. a non-finite number: still one reply
@@ -92,3 +112,5 @@ class PlanQueries:
             data = m.to_bytes(msg)
         if once(data, msg.status):
             self._counters.plan_status(msg.status)
+            return True
+        return False

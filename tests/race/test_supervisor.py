@@ -69,6 +69,17 @@ def test_race_two_workers_winner_answers_loser_is_cancelled_and_stops(sup, arm6)
     assert any("RRT-cla" in str(k) for k in str(ctx).split()), ctx
 
 
+def test_workers_run_below_the_supervisor(sup):
+    """The workers use every core; the supervisor must still wake at a deadline and reply."""
+    import os
+
+    from metaplanner.constants import WORKER_NICE
+
+    mine = os.getpriority(os.PRIO_PROCESS, 0)
+    for pid in sup.worker_pids():
+        assert os.getpriority(os.PRIO_PROCESS, pid) == min(19, mine + WORKER_NICE)
+
+
 def test_bad_requests_get_their_status_and_the_supervisor_keeps_serving(sup, arm6):
     dof = len(arm6.start)
     rep = sup.plan(PlanRequest(tuple(arm6.start), (0.0,) * (dof - 1), 1000, id="bad")).result(10)

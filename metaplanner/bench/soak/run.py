@@ -3,7 +3,7 @@
 Phases, in one run of `minutes`:
 1. main (75 % of the time): together, plan clients (8, closed loop, deadline 1 s), the scene
    writer (a scenario obstacle moved at 30 Hz), triggers at 100 Hz, the hostile fuzzer on
-   every key, the fault injector (a worker SIGKILLed or SIGSTOPped every 2.5 s), and one
+   every key, the fault injector (a worker SIGKILLed or SIGSTOPped every 2 s), and one
    daemon restart (SIGTERM, then a new daemon on the same endpoint and namespace; clients
    wait for its liveliness token and go on) at a fifth of the phase. RSS (daemon and workers)
    is sampled every 0.25 s: "warm" is the median over the tenth of the phase that follows
@@ -49,7 +49,7 @@ class SoakConfig:
     scene_hz: float = 30.0
     trigger_hz: float = 100.0
     fuzz_hz: float = 60.0
-    fault_every_s: float = 2.5
+    fault_every_s: float = 2.0
     restart: bool = True
     fuzz: bool = True
     extreme: bool = True  # hostile.Hostile's extreme kinds
