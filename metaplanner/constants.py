@@ -221,7 +221,9 @@ WORKER_SWITCH_INTERVAL_S = 0.0002
 #: Niceness added to local worker processes: they plan at 100 % of every core, while the
 #: supervisor must wake at each race's deadline, hand out the next job and reply; on a machine
 #: with no spare core (2 cores, 2 workers, clients beside them) the scheduler's fair share
-#: otherwise lets a deadline's reply wait behind the workers' time slices.
+#: otherwise lets a deadline's reply wait behind the workers' time slices. Applied once a
+#: worker is ready: a respawn at the lower priority took seconds under load, and the soak's
+#: fault injector killed many respawns before they were up (the slot then backs off).
 WORKER_NICE = 5
 #: A plan the supervisor has not answered this long after its deadline [s] is answered
 #: `timeout` by the service's watchdog (service/watchdog.py): a client waits at most its

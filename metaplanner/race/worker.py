@@ -180,8 +180,10 @@ class _Loop:
                 os.close(fd)
 
 
-def serve(channel: Channel, init: Init, environment: EnvironmentFactory) -> None:
-    """The worker loop on any channel. Returns when the channel closes or on shutdown."""
+def serve(channel: Channel, init: Init, environment: EnvironmentFactory, nice: int = 0) -> None:
+    """The worker loop on any channel. Returns when the channel closes or on shutdown. nice:
+    added to the process's niceness once it is ready (below the supervisor, which must answer
+    on time; not while starting, so a respawn is not slowed by the workers it replaces)."""
     sys.setswitchinterval(WORKER_SWITCH_INTERVAL_S)
     loop = _Loop(channel, init.worker)
     try:
@@ -190,6 +192,9 @@ def serve(channel: Channel, init: Init, environment: EnvironmentFactory) -> None
     except Exception as e:  # a worker that cannot start says why, then ends
         loop.send(Fatal(f"{type(e).__name__}: {e}"[:1000]))
         return
+    if nice:
+        with contextlib.suppress(OSError):
+            os.nice(nice)
     listener = threading.Thread(target=loop.listen, args=(state,), name="worker-listener")
     listener.daemon = True
     listener.start()
@@ -269,8 +274,6 @@ def process_main(conn: Any, init_bytes: bytes, environment: EnvironmentFactory) 
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon decides when workers end
-    with contextlib.suppress(OSError):  # below the supervisor: it must answer on time
-        os.nice(WORKER_NICE)
     logging.basicConfig(
         level=logging.WARNING, format=f"%(levelname)s worker[{os.getpid()}] %(name)s: %(message)s"
     )
@@ -278,7 +281,7 @@ def process_main(conn: Any, init_bytes: bytes, environment: EnvironmentFactory) 
         init = unpack_to_worker(init_bytes)
         if not isinstance(init, Init):
             raise ProtocolError(f"the first message must be init, got {type(init).__name__}")
-        serve(conn, init, environment)
+        serve(conn, init, environment, nice=WORKER_NICE)
     finally:
         with contextlib.suppress(OSError):
             conn.close()
