@@ -158,13 +158,15 @@ def _main_phase(
         if restarted and sh.live.up.is_set():
             samples.append((elapsed / seconds, sh.daemon.rss_mb()))
         time.sleep(0.25)
-    # medians over a window each: a worker just killed (and not yet respawned) is a dip,
-    # not a figure; warm once the restarted daemon has served a tenth of the phase, end over
-    # the last tenth
+    # the 90th percentile over a window each: a worker killed, or respawned and still
+    # importing, is a dip of hundreds of MB (workers are killed every 2 s, and under load a
+    # respawn takes seconds), so a median compares windows with different numbers of live
+    # workers; near the top of a window every worker is up. warm once the restarted daemon has
+    # served a tenth of the phase, end over the last tenth
     warm = [v for f, v in samples if up_at + 0.1 <= f < up_at + 0.2]
     rss = {
-        "warm": _median(warm or [v for _, v in samples[:20]]),
-        "end": _median([v for f, v in samples if f >= 0.9]),
+        "warm": _p90(warm or [v for _, v in samples[:20]]),
+        "end": _p90([v for f, v in samples if f >= 0.9]),
     }
     sh.stop.set()
     for t in threads:
@@ -210,8 +212,8 @@ def _ramp(
     return knee, steps
 
 
-def _median(values: list[float]) -> float:
-    return float(np.median(values)) if values else 0.0
+def _p90(values: list[float]) -> float:
+    return float(np.percentile(values, 90)) if values else 0.0
 
 
 def _counted(row: tuple[str, float, float, bool]) -> float:
