@@ -234,7 +234,8 @@ class AdaptivePolicy(PolicyBase):
         keys = [j.stats_key or "" for j in cands]
         draw_rng = rng if self.config.thompson else None
         ctxs = self._contexts(req, stats)
-        return outlook(stats, keys, ctxs, req.deadline_ms, self.config.draws, draw_rng)
+        nested = bool(req.fallbacks) and not req.regimes
+        return outlook(stats, keys, ctxs, req.deadline_ms, self.config.draws, draw_rng, nested)
 
     def _contexts(
         self, req: AllocationRequest, stats: TimeToSolutionStats

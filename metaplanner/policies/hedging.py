@@ -81,18 +81,40 @@ def outlook(
     deadline_ms: float,
     draws: int,
     rng: np.random.Generator | None,
+    nested: bool = False,
 ) -> Outlook:
     """`draws` joint draws of the candidates' curves, split over the contexts by weight (at
-    least one each). rng None: the point estimates, one draw per context (no uncertainty)."""
+    least one each). rng None: the point estimates, one draw per context (no uncertainty).
+    nested: the contexts are one chain, narrowest first (a query's contexts, shrunk toward the
+    pooled one): a candidate with no samples in a context is drawn from the first broader
+    context that has some (its best knowledge there), not from the optimistic prior, which
+    would make every new configuration re-explore every arm; the broadest context keeps the
+    prior (exploration as before). Without it the contexts are alternative regimes, each on
+    its own evidence."""
     grid = time_grid(deadline_ms)
     blocks, weights = [], []
-    for ctx, w in contexts:
+    names = [c for c, _ in contexts]
+    for i, (ctx, w) in enumerate(contexts):
+        if nested:
+            where = [
+                next((c for c in names[i:-1] if stats.has_data(k, c)), names[-1]) for k in keys
+            ]
+        else:
+            where = [ctx] * len(keys)
         if rng is None:
             n = 1
-            block = np.asarray([stats.curve(k, ctx).at_many(grid) for k in keys])[None]
+            block = np.asarray(
+                [stats.curve(k, c).at_many(grid) for k, c in zip(keys, where, strict=True)]
+            )[None]
         else:
             n = max(1, round(draws * w))
-            block = np.stack([stats.draw_survival_grid(k, ctx, grid, n, rng) for k in keys], 1)
+            block = np.stack(
+                [
+                    stats.draw_survival_grid(k, c, grid, n, rng)
+                    for k, c in zip(keys, where, strict=True)
+                ],
+                1,
+            )
         blocks.append(np.log(np.maximum(block, _S_FLOOR)))
         weights += [w / n] * n
     wts = np.asarray(weights)

@@ -122,3 +122,30 @@ def test_told_the_kind_it_puts_both_cores_on_that_kinds_arm_blind_to_it_it_guess
         assert blind.last_decision["predicted_p_deadline"] < 0.85
         p_blind = np.mean([true_p(stats, kind, j) for j in guesses])
         assert p_aware > 0.95 and p_blind < p_aware - 0.15, (kind, p_aware, p_blind)
+
+
+def test_an_arm_new_to_the_narrow_context_is_judged_by_the_broader_evidence():
+    """A new scene configuration: A has a few fast runs there, B none; everywhere else B has
+    only timed out. B is drawn from the broader context (bad), not from the optimistic prior
+    (instant), so the cores are not spent re-exploring it in every new configuration."""
+    stats = TimeToSolutionStats(StatsConfig(forgetting=1.0))
+    pooled = request("blocked")
+    for _ in range(30):
+        record_race(
+            stats,
+            pooled,
+            [
+                JobOutcome(Job("solve", "A"), 10.0, "solved"),
+                JobOutcome(Job("solve", "B"), T, "timeout"),
+            ],
+        )
+    fresh = AllocationRequest(
+        2, T, ("A", "B"), "door@new/blocked", fallbacks=("door/blocked", POOLED)
+    )
+    for _ in range(4):
+        record_race(stats, fresh, [JobOutcome(Job("solve", "A"), 12.0, "solved")])
+    assert not stats.has_data("B", "door@new/blocked")
+    pol = AdaptivePolicy(AdaptiveConfig(explore_every=0))
+    rng = np.random.default_rng(3)
+    got = Counter(names(pol.allocate(fresh, stats, rng)) for _ in range(20))
+    assert got[("A", "A")] >= 18, got
