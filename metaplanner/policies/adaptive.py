@@ -43,7 +43,11 @@ class AdaptiveConfig:
         (the objective is submodular, see hedging.py).
     query_aware: True = estimate from the query's own context (this scene configuration and
         kind of query, race/contexts.py) shrunk toward the broader ones as its evidence
-        allows; False = from the pooled context alone (every query of the scenario alike).
+        allows; False (default) = from the pooled context alone (every query of the scenario
+        alike). Off by default because it has not paid yet: on race-bench's random and
+        switching streams of dfl-door-narrow, scara-door and scara-door-many (40 queries
+        each) it solved the same queries and was slower at the median or p95 on most of
+        them (the evidence split over more contexts is explored again in each).
     """
 
     explore_every: int = 25
@@ -53,7 +57,7 @@ class AdaptiveConfig:
     thompson: bool = True
     draws: int = 24
     max_enumerated: int = 256
-    query_aware: bool = True
+    query_aware: bool = False
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:

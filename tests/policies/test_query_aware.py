@@ -105,8 +105,8 @@ def true_p(stats: TimeToSolutionStats, kind: str, jobs) -> float:
 def test_told_the_kind_it_puts_both_cores_on_that_kinds_arm_blind_to_it_it_guesses():
     stats = two_kinds()
     rng = np.random.default_rng(1)
-    aware = AdaptivePolicy(AdaptiveConfig(explore_every=0))
-    blind = AdaptivePolicy(AdaptiveConfig(explore_every=0, query_aware=False))
+    aware = AdaptivePolicy(AdaptiveConfig(explore_every=0, query_aware=True))
+    blind = AdaptivePolicy(AdaptiveConfig(explore_every=0))  # the default: pooled
     for kind, arm in (("direct", "A"), ("blocked", "B")):
         chosen = [aware.allocate(request(kind), stats, rng) for _ in range(20)]
         # (the pooled context keeps 8/88 of the estimate: now and then a draw hedges)
@@ -145,7 +145,7 @@ def test_an_arm_new_to_the_narrow_context_is_judged_by_the_broader_evidence():
     for _ in range(4):
         record_race(stats, fresh, [JobOutcome(Job("solve", "A"), 12.0, "solved")])
     assert not stats.has_data("B", "door@new/blocked")
-    pol = AdaptivePolicy(AdaptiveConfig(explore_every=0))
+    pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, query_aware=True))
     rng = np.random.default_rng(3)
     got = Counter(names(pol.allocate(fresh, stats, rng)) for _ in range(20))
     assert got[("A", "A")] >= 18, got
