@@ -59,7 +59,7 @@ def obstacle_signature(o: Obstacle) -> int:
     text = f"{o.id}|{s.kind}|{s.source}|{len(s.faces) if s.faces is not None else 0}"
     h = hashlib.blake2b(text.encode(), digest_size=8)
     h.update(struct.pack("<5d", *dims))
-    h.update(struct.pack("<7q", *pos, *quat))
+    h.update(repr((pos, quat)).encode())  # integers of any size (no fixed-width packing)
     return int.from_bytes(h.digest(), "little")
 
 

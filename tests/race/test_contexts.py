@@ -43,6 +43,12 @@ def test_the_configuration_changes_with_a_real_move_only_and_comes_back(scene_wo
     assert ctx.configuration != first
     scene.apply(Mutation(MutationOp.REMOVE, "pebble"))
     assert ctx.configuration == first
+    # a pose beyond any fixed-width integer once rounded (the scene itself takes any finite one)
+    far = Pose((1e300, 0.0, 0.0))
+    scene.apply(Mutation(MutationOp.UPSERT, "far", Shape("sphere", radius=0.05), far))
+    assert ctx.configuration != first
+    scene.apply(Mutation(MutationOp.REMOVE, "far"))
+    assert ctx.configuration == first
     # a second view built on the scene as it is now agrees with the incremental one
     move(scene, "s2", (-1.1, 0.5, 0.0))
     assert QueryContexts(NAME, scene, world).configuration == ctx.configuration
