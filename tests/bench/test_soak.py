@@ -102,7 +102,8 @@ def test_soak_through_the_cli(tmp_path: Path):
         timeout=600,
     )
     doc = json.loads(out.read_text())
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    why = {k: doc.get(k) for k in ("lost_examples", "colliding_examples", "late_examples")}
+    assert proc.returncode == 0, proc.stdout + proc.stderr + json.dumps(why)[:4000]
     assert "soak: planar-2link-spheres" in proc.stdout and "verdict" in proc.stdout
     keys = {
         "messages_tried",
