@@ -25,6 +25,7 @@ from metaplanner.constants import (
     MAX_DEADLINE_MS,
     RACE_MAX_DEADLINE_MS,
     RACE_MAX_QUEUED,
+    RACE_STALE_RESTART_S,
 )
 from metaplanner.errors import MetaplannerError
 from metaplanner.guidance.haptics import GuidanceConfig
@@ -105,7 +106,8 @@ class DaemonConfig:
     tracking: the timing of tracked obstacles (`<ns>/observations`). max_deadline_ms: the
     longest deadline a plan request may ask for; reachability: answer unreachable queries
     `infeasible` from the scene's grid (SupervisorConfig); max_queued: plan requests that may wait for
-    the cores at once (SupervisorConfig)."""
+    the cores at once (SupervisorConfig); restart_stale_s: a scene change restarts a race's
+    round that ran this long on an older scene (SupervisorConfig)."""
 
     scenario: str = DEFAULT_SCENARIO
     robot_file: Path | None = None
@@ -125,6 +127,7 @@ class DaemonConfig:
     max_deadline_ms: float = RACE_MAX_DEADLINE_MS
     max_queued: int = RACE_MAX_QUEUED
     reachability: bool = True
+    restart_stale_s: float = RACE_STALE_RESTART_S
     #: the shared secret remote workers must prove (none: no remote worker is admitted)
     worker_secret_file: Path | None = None
 
@@ -233,6 +236,7 @@ def _daemon_supervisor(config: DaemonConfig, scenario: str) -> Supervisor:
             max_queued=config.max_queued,
             max_deadline_ms=config.max_deadline_ms,
             reachability=config.reachability,
+            restart_stale_s=config.restart_stale_s,
         )
     )
 

@@ -169,6 +169,13 @@ TUNER_CONN_DIST_FACTOR = 4.0
 #: A race whose jobs all failed early runs another round only if this much of its deadline is
 #: left [s]: below it a round could not even be dispatched and answered in time.
 RACE_MIN_ROUND_S = 0.002
+#: A scene change restarts the running race's round on the new scene once that round has run
+#: this long [s] on an older one, and the n-th restart of one race waits 2^n times as long:
+#: a race never plans for long against a scene that has gone (a track first seen with the
+#: margin of its unknown speed, an obstacle that moved out of the way), and a scene that
+#: changes many times a second costs a race at most about half its time. 0.25 s: a track's
+#: refresh (TRACK_REFRESH_S) plus a margin; most races on the built-in scenes end sooner.
+RACE_STALE_RESTART_S = 0.25
 #: Unreachable queries (race/reachability.py): a race that has gone this long without a path
 #: starts the labelling of its scene's grid at resolution; most queries are solved sooner, so
 #: a scene that changes many times a second costs no grid while its queries are solved.

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import threading
@@ -18,6 +19,7 @@ from metaplanner.constants import (
     DEFAULT_SCENARIO,
     RACE_MAX_DEADLINE_MS,
     RACE_MAX_QUEUED,
+    RACE_STALE_RESTART_S,
 )
 from metaplanner.errors import MetaplannerError
 from metaplanner.guidance.haptics import GuidanceConfig
@@ -87,6 +89,13 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
         help="never answer a query infeasible from the scene's grid at resolution (every unreachable query then runs to its deadline)",
     )
     p.add_argument(
+        "--restart-stale-ms",
+        type=_restart_stale_ms,
+        default=RACE_STALE_RESTART_S * 1000.0,
+        metavar="MS",
+        help="a scene change restarts a race's round that has run this long on an older scene, doubling per restart of one race; 'never' lets jobs finish against the scene they started on (default: %(default)g)",
+    )
+    p.add_argument(
         "--rrd", metavar="FILE", help="record the races to a Rerun .rrd file (dashboard)"
     )
     p.add_argument(
@@ -139,6 +148,21 @@ def dynamic_configs(args: argparse.Namespace) -> tuple[GuidanceConfig, TrackingC
         )
     except ValueError as e:
         raise MetaplannerError(str(e)) from None
+
+
+def _restart_stale_ms(text: str) -> float:
+    """`--restart-stale-ms`: a positive number of milliseconds, or `never`."""
+    if text.strip().lower() == "never":
+        return float("inf")
+    try:
+        ms = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected milliseconds or 'never', got {text!r}"
+        ) from None
+    if not (math.isfinite(ms) and ms > 0):
+        raise argparse.ArgumentTypeError(f"expected milliseconds > 0 or 'never', got {text!r}")
+    return ms
 
 
 def _arms(text: str | None) -> tuple[str, ...] | None:
@@ -217,6 +241,7 @@ def _serve_config(
         max_deadline_ms=args.max_deadline_ms,
         max_queued=args.max_queued,
         reachability=args.reachability,
+        restart_stale_s=args.restart_stale_ms / 1000.0,
         arms=_arms(args.arms),
         worker_secret_file=_secret_file(args.worker_secret_file),
     )

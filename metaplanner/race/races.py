@@ -46,14 +46,20 @@
    is, the policy is asked again for a whole round, with the time that is left.
 8. Timeout. At the deadline the race replies timeout and its jobs are cancelled.
 9. A scene change during a race is applied at once to the supervisor's scene and sent to every
-   worker, behind the jobs already sent: running jobs finish against their replica's older
-   version, and a path they find gets the dense re-check of step 4.
+   worker, behind the jobs already sent: running jobs go on against their replica's older
+   version, and a path they find gets the dense re-check of step 4. A round that has run
+   restart_stale_s (RACE_STALE_RESTART_S) on an older scene is restarted by the change: its
+   jobs are cancelled (a restarted job's time is censored like a loser's; a path it reports
+   before the cancel lands may still win) and a new round goes out on the new scene, with the
+   time that is left. The n-th restart of a race waits 2^n times as long, so a scene that
+   changes without pause costs a race at most about half its time (event race_restart).
 
 Events emitted here: race_start {race, id, start, goal, deadline_ms, policy, decision, started,
 jobs} (decision: the jobs chosen and `predicted_p_deadline`, race/decisions.py),
-path_rejected {job, race, solved_at, scene_version}, job_refill {race, worker, ended, job, arm,
+path_rejected {job, race, solved_at, scene_version}, race_restart {race, scene_version,
+restarts, cancelled}, job_refill {race, worker, ended, job, arm,
 left_ms}, race_end {race, id, status, planner, job, worker, time_ms, overhead_ms, deadline_ms,
-predicted_p_deadline, refills, tried, error, path, scene_version}, race_recorded {race,
+predicted_p_deadline, refills, restarts, tried, error, path, scene_version}, race_recorded {race,
 outcomes, predicted_p_deadline}.
 """
 
@@ -77,6 +83,7 @@ from metaplanner.constants import (
     RACE_MIN_JOB_BUDGET_MS,
     RACE_MIN_ROUND_S,
     RACE_PREEMPT_MIN_GAIN_S,
+    RACE_STALE_RESTART_S,
     WIRE_MAX_BUDGET_MS,
 )
 from metaplanner.model.scene import Scene
@@ -123,18 +130,20 @@ class Races:
         max_queued: int = RACE_MAX_QUEUED,
         max_deadline_ms: float = RACE_MAX_DEADLINE_MS,
         reachability: bool = True,
+        restart_stale_s: float = RACE_STALE_RESTART_S,
     ) -> None:
         self.arms, self.context = arms, context
         self.default_policy = default_policy
         #: policies named by queries, least recently used first (at most RACE_MAX_POLICIES)
         self._policies: OrderedDict[str, PolicyBase] = OrderedDict()
         self.max_deadline_ms = min(float(max_deadline_ms), WIRE_MAX_BUDGET_MS)
+        self.restart_stale_s = float(restart_stale_s)
         self.world, self.scene, self.decisions = world, scene, decisions
         self._slots, self._bg, self._obs, self._rng = slots, background, observers, rng
         self._resolve = combiner.resolve
         self.counters, self.latencies = counters, latencies
         self.pending = WaitQueue(max_queued)
-        for k in ("busy", "preempted", "expired_waiting"):
+        for k in ("busy", "preempted", "expired_waiting", "stale_restarts"):
             counters.setdefault(k, 0)
         self.current: Race | None = None
         self.ended_at = 0.0  # perf_counter: the last race replied
@@ -340,8 +349,40 @@ class Races:
         self._ended(race)
 
     # -- 2. and 3. the policy's jobs, dispatched ---------------------------------------------
+    # -- 9. the scene changed under the race ---------------------------------------------
+    def scene_changed(self) -> None:
+        """Called after the new scene went out to the workers: a round that has run long enough
+        on an older scene starts again on this one."""
+        race = self.current
+        if race is None or race.done or race.suspended or not race.jobs:
+            return
+        now = time.perf_counter()
+        if now - race.round_started < self.restart_stale_s * 2**race.restarts:
+            return
+        if now >= race.deadline - RACE_MIN_ROUND_S:
+            return
+        race.restarts += 1
+        cancelled = list(race.jobs)
+        for run in race.jobs.values():
+            race.restarted.add(run.job_id)
+            self._slots.cancel(run)
+        self.counters["stale_restarts"] += 1
+        if self._obs:
+            self._obs.emit(
+                "race_restart",
+                race=race.rid,
+                scene_version=self.scene.version,
+                restarts=race.restarts,
+                cancelled=cancelled,
+            )
+        try:
+            self._round(race)
+        except ValueError as e:
+            self._abort(race, Status.INVALID_REQUEST, f"policy: {e}")
+
     def _round(self, race: Race) -> None:
         race.rounds += 1
+        race.round_started = time.perf_counter()
         alloc = race.alloc
         if race.rounds > 1:  # a later round has only the time that is left
             alloc = alloc.with_deadline(max(RACE_MIN_JOB_BUDGET_MS, self._left_ms(race)))
@@ -433,7 +474,9 @@ class Races:
             if not 0 <= result.scene_version < self.scene.version:
                 race.distrusted.add(run.slot)
         race.outcomes.append(JobOutcome(run.job, duration, outcome, budget))
-        if not race.suspended:  # a preempted race goes on when it resumes
+        if run.job_id in race.restarted:  # its core went to the new round already
+            race.restarted.discard(run.job_id)
+        elif not race.suspended:  # a preempted race goes on when it resumes
             self._after_failure(race, run)
 
     def _path_still_valid(self, race: Race, run: JobRun, result: wire.Result) -> bool:

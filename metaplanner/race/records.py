@@ -40,6 +40,9 @@ class Race:
     suspended: bool = False  # preempted: waiting in the queue to resume
     evidence: str = ""  # the roadmap's reason it could not connect start and goal, if it said
     contexts: tuple[str, ...] = ()  # where its samples are recorded (race/contexts.py)
+    round_started: float = 0.0  # perf_counter: the latest round went out
+    restarts: int = 0  # rounds restarted by a scene change (step 9)
+    restarted: set[str] = field(default_factory=set)  # their cancelled jobs not yet reported
 
 
 def outcome(result: wire.Result) -> JobStatus:
@@ -88,6 +91,7 @@ def ended(race: Race | None, reply: PlanReply, winner: JobRun | None) -> dict[st
         "deadline_ms": race.req.deadline_ms if race else None,
         "predicted_p_deadline": race.decision.get("predicted_p_deadline") if race else None,
         "refills": race.refills if race else 0,
+        "restarts": race.restarts if race else 0,
         "tried": list(reply.tried),
         "error": reply.error,
         "path": reply.path,

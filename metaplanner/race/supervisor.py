@@ -35,6 +35,7 @@ from metaplanner.constants import (
     RACE_MAX_DEADLINE_MS,
     RACE_MAX_QUEUED,
     RACE_MAX_WORKER_DEATHS,
+    RACE_STALE_RESTART_S,
     ROADMAP_GROW_CHUNK_MS,
     ROADMAP_GROW_SAMPLES,
     ROADMAP_IDLE_DELAY_S,
@@ -75,7 +76,9 @@ class SupervisorConfig:
     max_queued: plan requests that may wait at once (more are answered busy). max_deadline_ms:
     the longest deadline a request may ask for (longer ones are invalid_request).
     reachability: answer unreachable queries `infeasible` from the scene's grid at resolution
-    (race/reachability.py; robots whose grid is small)."""
+    (race/reachability.py; robots whose grid is small). restart_stale_s: a scene change
+    restarts a race's round that has run this long on an older scene (doubling per restart;
+    inf: never, jobs finish against the scene they started on)."""
 
     scenario: str
     workers: int = 2
@@ -91,6 +94,7 @@ class SupervisorConfig:
     max_queued: int = RACE_MAX_QUEUED
     max_deadline_ms: float = RACE_MAX_DEADLINE_MS
     reachability: bool = True
+    restart_stale_s: float = RACE_STALE_RESTART_S
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -99,6 +103,8 @@ class SupervisorConfig:
             raise ValueError("max_queued must be >= 1")
         if not self.max_deadline_ms > 0:
             raise ValueError("max_deadline_ms must be > 0")
+        if not self.restart_stale_s > 0:  # NaN too
+            raise ValueError("restart_stale_s must be > 0 (inf: never)")
         if not self.arms and self.roadmap_arm is None:
             raise ValueError("a supervisor needs arms or a roadmap arm")
 
@@ -179,6 +185,7 @@ class Supervisor:
             max_queued=config.max_queued,
             max_deadline_ms=config.max_deadline_ms,
             reachability=config.reachability,
+            restart_stale_s=config.restart_stale_s,
         )
         self._reports = WorkerReports(
             self._slots,
@@ -399,6 +406,7 @@ class Supervisor:
         specs = [mutation_to_spec(m) for m in muts]
         self._slots.broadcast(wire.SceneUpdate(mutations=specs, version=version))
         self._background.scene_changed(version)
+        self._races.scene_changed()  # after the broadcast: a restarted job sees the new scene
         self._combiner.resolve(fut, version)
         self._observers.emit(
             "scene", version=version, mutations=[wire.mutation_to_data(m) for m in muts]

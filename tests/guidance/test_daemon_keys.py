@@ -86,26 +86,40 @@ def test_the_documented_examples_and_tracks_that_start_and_expire(client):
     assert client.stats()["tracks"]["counters"]["expired"] == 2
 
 
+#: The observed ball; the daemon places it inflated by its track's margin: 3 sigma of the
+#: position predicted a horizon (0.25 s) ahead plus the time since the latest observation, so
+#: 0.07-0.1 m right after an observation and up to about 0.25 m when a refresh places it 0.2 s
+#: later on a loaded machine (tracking.py). The place is chosen so that the smallest of those
+#: balls hits the path and the largest leaves a way around it.
+BALL_RADIUS = 0.05
+_HIT_RADIUS, _ROOM_RADIUS = BALL_RADIUS + 0.07, BALL_RADIUS + 0.3
+
+
 def _ball_across(planar, path: np.ndarray) -> list[float]:
-    """A place for a 0.2 m ball that the path runs into while the start and the goal stay free
-    and a path around it exists (the real planner finds one)."""
+    """A place for the observed ball that the path runs into (at its smallest inflation) while
+    the start and the goal stay free and a path around it exists (the real planner finds one)
+    at its largest."""
     from metaplanner import app
     from metaplanner.model.geometry import Pose, Shape
     from metaplanner.model.scene import Mutation, MutationOp
     from metaplanner.planning.solving import solve
 
-    scene = planar.scene()
-    w = app.world_for(planar, scene)
-    ball = Shape("sphere", radius=0.2)
+    def world_with(x: float, y: float, radius: float):
+        scene = planar.scene()
+        ball = Mutation(MutationOp.UPSERT, "b", Shape("sphere", radius=radius), Pose((x, y, 0.0)))
+        scene.apply(ball)
+        return app.world_for(planar, scene)
+
     for x, y in itertools.product(np.arange(-1.75, 1.8, 0.25), repeat=2):
-        scene.apply(Mutation(MutationOp.UPSERT, "b", ball, Pose((float(x), float(y), 0.0))))
+        x, y = float(x), float(y)
+        if world_with(x, y, _HIT_RADIUS).check_path_dense(path):
+            continue  # the smallest ball misses the path
+        w = world_with(x, y, _ROOM_RADIUS)
         if not (w.is_valid(np.asarray(START)) and w.is_valid(np.asarray(GOAL))):
-            continue
-        if w.check_path_dense(path):
             continue
         r = solve(w, app.registry().get("BiRRT-vis"), START, GOAL, seed=0, budget_ms=3000)
         if r.solved:
-            return [float(x), float(y), 0.0]
+            return [x, y, 0.0]
     raise AssertionError("no place for a ball across the path")
 
 
@@ -124,7 +138,7 @@ def test_a_track_across_the_path_forces_a_replan_and_guidance_never_uses_the_sta
             "position": tip,
             "sigma": 0.01,
             "stamp": 1.0,
-            "shape": {"kind": "sphere", "radius": 0.15},
+            "shape": {"kind": "sphere", "radius": BALL_RADIUS},
         }
         stamp = 1.0
         replan = None
@@ -145,6 +159,9 @@ def test_a_track_across_the_path_forces_a_replan_and_guidance_never_uses_the_sta
             time.sleep(0.03)
     assert replan is not None, (client.stats()["triggers"]["last"], tip)
     assert replan["scene_version"] > first["scene_version"]
+    # guidance now follows the replanned path (re-checked against the scene as it is then)
+    g = _until(lambda: (g := client.guidance(q))["status"] == "ok" and g)
+    assert g["path_scene_version"] >= replan["scene_version"], g
     st = client.stats()
     assert st["triggers"]["replans"] >= 1 and st["guidance"]["replies"]["ok"] >= 1
 
