@@ -129,6 +129,7 @@ class AdaptivePolicy(PolicyBase):
     def __init__(self, config: AdaptiveConfig | None = None) -> None:
         self.config = config or AdaptiveConfig()
         self.name = "adaptive"
+        self.query_aware = self.config.query_aware
         self._queries: dict[str, int] = {}
         self._last_run: dict[str, dict[str, int]] = {}
         self.last_decision: dict[str, object] = {}

@@ -230,6 +230,10 @@ class PolicyBase:
     """Convenience base: a no-op `observe`, the spec string as `name`, and `refill`."""
 
     name: str = "policy"
+    #: whether allocate reads the query's own contexts (AllocationRequest.fallbacks): if not,
+    #: the races hand it the pooled context alone and find the race's recording contexts
+    #: after its jobs are sent, off the dispatch path (race/contexts.py costs a motion check)
+    query_aware: bool = False
 
     def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
         return None

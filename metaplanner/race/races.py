@@ -283,11 +283,19 @@ class Races:
         if not live:
             self.refuse(fut, req, Status.INTERNAL_ERROR, "no worker is running (see the log)")
             return
-        qc = self.contexts.of(req.start, req.goal, self._known_context)
-        key = (len(live), float(req.deadline_ms), self._bg.ready, qc.context, qc.fallbacks)
+        # a policy that reads the query's contexts needs them now; for any other, they are
+        # found after the jobs are out (the recording needs them only when the race ends)
+        qc = (
+            self.contexts.of(req.start, req.goal, self._known_context)
+            if policy.query_aware
+            else None
+        )
+        context, fallbacks = (qc.context, qc.fallbacks) if qc else (self.context, ())
+        key = (len(live), float(req.deadline_ms), self._bg.ready, context, fallbacks)
         alloc = self._requests.get(key) or self._new_request(*key)
         race = Race(next(self._rids), req, fut, submitted, now, w.deadline, alloc, policy)
-        race.contexts = qc.recording
+        if qc is not None:
+            race.contexts = qc.recording
         self.current = race
         self.counters["races"] += 1
         try:
@@ -304,8 +312,10 @@ class Races:
             self._obs.emit("race_start", **records.started(race))
         if bad is not None:
             self._abort(race, *bad)
-        else:
-            self._answer_unreachable(race)
+            return
+        if qc is None:
+            race.contexts = self.contexts.of(req.start, req.goal, self._known_context).recording
+        self._answer_unreachable(race)
 
     # -- unreachable queries (race/reachability.py) ----------------------------------------
     def _answer_unreachable(self, race: Race) -> None:

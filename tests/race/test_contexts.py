@@ -73,8 +73,11 @@ def test_the_kind_of_a_query_is_whether_its_straight_motion_is_free(scene_world)
     assert ctx.of(sc.start, outside, lambda c: False).kind == "blocked"
 
 
-def test_races_record_into_every_context_and_report_the_one_decided_on():
-    sup = app.supervisor(SupervisorConfig(NAME, workers=2, policy="adaptive", seed=3))
+@pytest.mark.parametrize("policy", ["adaptive:query_aware=true", "adaptive"])
+def test_races_record_into_every_context_and_report_the_one_decided_on(policy):
+    """Both record every context; only the query-aware policy decides on the query's own (the
+    default decides on the pooled one and its races find their contexts after dispatch)."""
+    sup = app.supervisor(SupervisorConfig(NAME, workers=2, policy=policy, seed=3))
     events = []
     sup.observe(events.append)
     sup.start(wait_ready=120)
@@ -90,6 +93,9 @@ def test_races_record_into_every_context_and_report_the_one_decided_on():
         arms = lambda c: sum(v["events"] + v["censored"] for v in contexts[c].values())  # noqa: E731
         assert arms(NAME) == arms(config) == arms(f"{NAME}/blocked") == arms(f"{config}/blocked")
         started = [e for e in events if e["event"] == "race_start"]
+        if policy == "adaptive":
+            assert {e["context"] for e in started} == {NAME}
+            return
         # the first race knew nothing of this configuration; later ones decide on it
         assert started[0]["context"] == f"{NAME}/blocked"
         assert started[-1]["context"] == f"{config}/blocked"
