@@ -14,6 +14,11 @@ DEFAULT_RUNS = 20
 #: Untimed warm-up runs per arm before the recorded ones (first-call costs: imports, caches).
 DEFAULT_WARMUP = 1
 
+# -- race-bench -------------------------------------------------------------------------------
+
+#: The query streams (metaplanner/bench/streams.py); a stream's seed depends on its place here.
+STREAMS = ("scenario", "random", "switching", "mixed", "reachable")
+
 # -- bench-checks ------------------------------------------------------------------------------
 
 #: Random states per scenario: enough for a free fraction to +-1 % and a rate to a few %.

@@ -4,6 +4,12 @@
   towards the goal (the haptic use: the door is pushed along its path and asked again).
 * `random`: uniform random collision-free start/goal pairs (the standard multi-query
   workload; a pair in two unconnected free regions has no path and counts as the deadline).
+* `reachable`: uniform random collision-free pairs that the scene's grid at resolution
+  (planning/grid.py) does not prove unconnected, for robots small enough to have one (any
+  other robot: as `random`). On `scara-door` about a third of random pairs have no path, so
+  on `random` every policy's p95 is the deadline; this stream asks what the policies differ
+  in. A pair the grid connects may still have no path (the grid counts undecided states as
+  free), and then counts as the deadline as any unsolved query.
 * `mixed`: queries from several regions of one scene: the scenario's start/goal perturbed
   (through its passage) alternating with random pairs.
 * `switching`: the scenario's start/goal, and every SWITCH_EVERY queries the scene flips
@@ -20,11 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from metaplanner.bench.defaults import STREAMS
+from metaplanner.constants import REACH_MAX_STATES
 from metaplanner.model.geometry import Pose
 from metaplanner.model.scenario import Scenario
 from metaplanner.model.scene import Mutation, MutationOp, Scene
+from metaplanner.planning.grid import GridAxes, Reachability, reachability
 
-STREAMS = ("scenario", "random", "switching", "mixed")
 #: switching: queries per regime before the scene flips.
 SWITCH_EVERY = 10
 #: switching, for a scenario without a partner: how far the obstacle moves [m].
@@ -62,6 +70,9 @@ def make_stream(sc: Scenario, kind: str, n: int, seed: int) -> list[Step]:
         return [Step(s, g) for s, g in query_stream(sc, n, seed)]
     if kind == "random":
         return [Step(*_random_pair(world, sc, rng)) for _ in range(n)]
+    if kind == "reachable":
+        grid = _grid(world, sc)
+        return [Step(*_reachable_pair(world, sc, rng, grid)) for _ in range(n)]
     if kind == "mixed":
         out = []
         for i in range(n):
@@ -104,6 +115,30 @@ def _random_pair(world, sc: Scenario, rng: np.random.Generator) -> tuple[np.ndar
         else:
             raise ValueError(f"{sc.name}: no collision-free configuration in 100000 samples")
     return pair[0], pair[1]
+
+
+#: reachable: pairs drawn at most this many times per step before the stream gives up.
+REACHABLE_TRIES = 1000
+
+
+def _grid(world, sc: Scenario) -> Reachability | None:
+    """The scene's grid at resolution, as the supervisor labels it (None: too many states)."""
+    axes = GridAxes.of(sc.robot)
+    if axes.states > REACH_MAX_STATES:
+        return None
+    return reachability(axes, lambda q: world.validity(q, stop_at_first=False), 0)
+
+
+def _reachable_pair(
+    world, sc: Scenario, rng: np.random.Generator, grid: Reachability | None
+) -> tuple[np.ndarray, np.ndarray]:
+    if grid is None:
+        return _random_pair(world, sc, rng)
+    for _ in range(REACHABLE_TRIES):
+        start, goal = _random_pair(world, sc, rng)
+        if not grid.disconnected(start, goal):
+            return start, goal
+    raise ValueError(f"{sc.name}: no connected pair in {REACHABLE_TRIES} random pairs")
 
 
 def _near(world, sc: Scenario, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

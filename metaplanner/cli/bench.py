@@ -21,6 +21,7 @@ from metaplanner.bench.defaults import (
     SCALE_ARMS,
     SCALE_COUNTS,
     SCALE_RUNS,
+    STREAMS,
 )
 from metaplanner.errors import MetaplannerError
 
@@ -314,10 +315,11 @@ def add_race_bench(sub: Sub) -> None:
     p.add_argument(
         "--stream",
         action="append",
-        choices=["scenario", "random", "switching", "mixed"],
+        choices=list(STREAMS),
         help="query stream (repeatable; default: scenario): the scenario's queries, random "
-        "collision-free pairs, a scene switching between two regimes every 10 queries, or "
-        "queries from several regions (metaplanner/bench/streams.py)",
+        "collision-free pairs, a scene switching between two regimes every 10 queries, "
+        "queries from several regions, or random pairs the scene's grid does not prove "
+        "unconnected (metaplanner/bench/streams.py)",
     )
     p.add_argument("--queries", type=int, default=40)
     p.add_argument("--deadline-ms", type=float, default=1000.0)

@@ -41,6 +41,22 @@ def test_random_and_mixed_streams_are_seeded_and_collision_free(planar):
     assert len(steps[SWITCH_EVERY].mutations) == 1
 
 
+def test_the_reachable_stream_keeps_only_pairs_the_grid_connects():
+    """On scara-door a share of random pairs lie in free regions the grid proves unconnected
+    (they can only be answered infeasible); the reachable stream draws none of them."""
+    from metaplanner.bench.streams import _grid
+
+    sc = app.scenario("scara-door")
+    grid = _grid(app.world_for(sc), sc)
+    assert grid is not None
+    random_pairs = make_stream(sc, "random", 30, seed=1)
+    reachable = make_stream(sc, "reachable", 30, seed=1)
+    assert any(grid.disconnected(s.start, s.goal) for s in random_pairs)
+    assert not any(grid.disconnected(s.start, s.goal) for s in reachable)
+    again = make_stream(sc, "reachable", 30, seed=1)
+    assert all(np.array_equal(x.goal, y.goal) for x, y in zip(reachable, again, strict=True))
+
+
 def test_calibration_compares_predicted_and_measured_p_within_the_deadline():
     recs = [
         QueryRecord("p", 0, "solved", 10.0, "A", 0.9),
