@@ -146,7 +146,9 @@ StatusName = Literal[
 
 class PlanReplyMsg(_Reply, omit_defaults=True):
     """Reply to `<ns>/plan`. time_ms: from the start of the race to the reply [ms]; tried:
-    what each core ran for this query ({arm, worker})."""
+    what each core ran for this query ({arm, worker}). daemon_ms: from the daemon's handler
+    receiving the query to its reply [ms]; the rest of a client's round trip is the transport
+    and the client's own process (so a late reply tells where it was late)."""
 
     status: StatusName
     path: list[list[float]]
@@ -156,6 +158,7 @@ class PlanReplyMsg(_Reply, omit_defaults=True):
     id: str
     error: str | None = None
     tried: list[dict[str, Any]] = msgspec.field(default_factory=list)
+    daemon_ms: float | None = None
 
 
 class RobotMsg(Struct):

@@ -7,6 +7,8 @@ import logging
 import time
 from concurrent.futures import Future
 
+import msgspec
+
 from metaplanner.constants import PLAN_REPLY_GRACE_S
 from metaplanner.planning.results import Status
 from metaplanner.race.supervisor import PlanReply, PlanRequest
@@ -32,6 +34,7 @@ class PlanQueries:
         self.watchdog = DeadlineWatchdog()
 
     def handle(self, payload: bytes | None, send: Send) -> None:
+        received = time.perf_counter()
         once = self._requests.open("plan", send)
         if once is None:
             return
@@ -45,19 +48,21 @@ class PlanQueries:
                 q.start, q.goal, msg.deadline_ms or m.DEFAULT_DEADLINE_MS, msg.id, msg.policy
             )
             due = time.monotonic() + req.deadline_ms / 1000.0 + PLAN_REPLY_GRACE_S
-            self.sup.plan(req).add_done_callback(lambda f: self._done(f, once, req))
-            self.watchdog.watch(due, once, lambda: self._late(once, req))
+            self.sup.plan(req).add_done_callback(lambda f: self._done(f, once, req, received))
+            self.watchdog.watch(due, once, lambda: self._late(once, req, received))
         except m.Invalid as e:
             rid = m.request_id(payload)
             self._counters.error("plan", e.status.value, e.message, rid)
-            self._reply(once, plan_error(e.status, e.message, rid, self._version.value))
+            msg = plan_error(e.status, e.message, rid, self._version.value)
+            self._reply(once, msg, received)
         except Exception as e:
             log.exception("plan: request failed")
             error = f"{type(e).__name__}: {e}"
             rid = m.request_id(payload)
-            self._reply(once, plan_error(Status.INTERNAL_ERROR, error, rid, self._version.value))
+            msg = plan_error(Status.INTERNAL_ERROR, error, rid, self._version.value)
+            self._reply(once, msg, received)
 
-    def _done(self, f: Future, once: Once, req: PlanRequest) -> None:
+    def _done(self, f: Future, once: Once, req: PlanRequest, received: float) -> None:
         try:
             rep: PlanReply = f.result()
             self._counters.allocation(rep)
@@ -86,15 +91,16 @@ class PlanQueries:
             error = f"{type(e).__name__}: {e}"
             msg = plan_error(Status.INTERNAL_ERROR, error, req.id, self._version.value)
             self._counters.error("plan", msg.status, msg.error or "", req.id)
-        self._reply(once, msg)
+        self._reply(once, msg, received)
 
-    def _late(self, once: Once, req: PlanRequest) -> bool:
+    def _late(self, once: Once, req: PlanRequest, received: float) -> bool:
         """The watchdog's reply: the deadline passed and the supervisor has not answered."""
         error = (
             "no path by the deadline (answered by the daemon's watchdog "
             f"{PLAN_REPLY_GRACE_S * 1000:g} ms after it: the planner was held up)"
         )
-        sent = self._reply(once, plan_error(Status.TIMEOUT, error, req.id, self._version.value))
+        msg = plan_error(Status.TIMEOUT, error, req.id, self._version.value)
+        sent = self._reply(once, msg, received)
         if sent:
             self._counters.watchdog_reply()
         return sent
@@ -102,15 +108,21 @@ class PlanQueries:
     def close(self) -> None:
         self.watchdog.close()
 
-    def _reply(self, once: Once, msg: m.PlanReplyMsg) -> bool:
+    def _reply(self, once: Once, msg: m.PlanReplyMsg, received: float) -> bool:
+        msg = msgspec.structs.replace(msg, daemon_ms=_ms_since(received))
         try:
             data = m.to_bytes(msg)
         except Exception as e:  # e.g. a non-finite number: still one reply
             msg = plan_error(
                 Status.INTERNAL_ERROR, f"reply not encodable: {e}", msg.id, msg.scene_version
             )
+            msg = msgspec.structs.replace(msg, daemon_ms=_ms_since(received))
             data = m.to_bytes(msg)
         if once(data, msg.status):
             self._counters.plan_status(msg.status)
             return True
         return False
+
+
+def _ms_since(t: float) -> float:
+    return round((time.perf_counter() - t) * 1000.0, 3)

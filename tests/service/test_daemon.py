@@ -609,7 +609,11 @@ def test_the_documented_examples_run_and_their_replies_match(client: PlannerClie
                     f"example {i} ({key}) needs a reply example after it"
                 )
                 expected = json.loads(ex[i + 1][2])
+                t0 = time.perf_counter()
                 got = client.request(key, text.encode())
+                rtt_ms = (time.perf_counter() - t0) * 1000.0
+                if key == "plan":  # the daemon's share of the round trip
+                    assert 0 <= got["daemon_ms"] <= rtt_ms, (got, rtt_ms)
                 msgspec.convert(expected, schemas[key])  # the documented reply follows the schema
                 msgspec.convert(got, schemas[key])
                 assert got["status"] == expected["status"] if "status" in expected else True, (

@@ -46,6 +46,9 @@ class Ledger:
     lost: int = 0
     duplicates: int = 0
     late: int = 0
+    #: late replies that were late already when the daemon sent them (its daemon_ms beyond
+    #: the deadline + 100 ms); the others lost their time between the client and the daemon
+    late_in_daemon: int = 0
     unstructured: int = 0  # a reply that is not a JSON object of the API (with its "api")
     refused_while_down: int = 0
     #: a query that ended at once with no reply while the querying client's own session saw

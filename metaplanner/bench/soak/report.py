@@ -10,6 +10,7 @@ _ROWS = [
     ("lost", "lost"),
     ("duplicates", "duplicates"),
     ("late (> deadline + 100 ms)", "late"),
+    ("  late already in the daemon", "late_in_daemon"),
     ("not JSON API replies", "unstructured"),
     ("no reply, daemon down (restart)", "refused_while_down"),
     ("no reply, client reconnecting", "not_connected"),

@@ -258,6 +258,7 @@ def _summary(
         "lost": led.lost,
         "duplicates": led.duplicates,
         "late": led.late,
+        "late_in_daemon": led.late_in_daemon,
         "unstructured": led.unstructured,
         "refused_while_down": led.refused_while_down,
         "not_connected": led.not_connected,

@@ -85,12 +85,17 @@ def plan_once(
         epoch = -1
     solved = doc.get("status") == "solved"
     if rtt > deadline_ms / 1000 + LATE_MARGIN_S:
-        sh.ledger.count(late=1)
+        daemon_ms = doc.get("daemon_ms")
+        in_daemon = (
+            isinstance(daemon_ms, (int, float)) and daemon_ms > deadline_ms + 1000 * LATE_MARGIN_S
+        )
+        sh.ledger.count(late=1, late_in_daemon=int(in_daemon))
         with sh.ledger.lock:
             if len(sh.ledger.late_examples) < 20:
                 sh.ledger.late_examples.append(
-                    f"{rid}: {rtt * 1000:.0f} ms for a {deadline_ms:g} ms deadline, "
-                    f"{doc.get('status')}, race {doc.get('time_ms')} ms, sent at "
+                    f"{rid}: {rtt * 1000:.0f} ms for a {deadline_ms:g} ms deadline "
+                    f"({daemon_ms} ms in the daemon), {doc.get('status')}, race "
+                    f"{doc.get('time_ms')} ms, sent at "
                     f"{time.monotonic() - rtt - sh.ledger.started:.1f} s"
                 )
     with sh.ledger.lock:
