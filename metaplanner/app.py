@@ -26,6 +26,7 @@ from metaplanner.constants import (
     RACE_MAX_DEADLINE_MS,
     RACE_MAX_QUEUED,
     RACE_STALE_RESTART_S,
+    WORKER_NICE,
 )
 from metaplanner.errors import MetaplannerError
 from metaplanner.guidance.haptics import GuidanceConfig
@@ -107,7 +108,8 @@ class DaemonConfig:
     longest deadline a plan request may ask for; reachability: answer unreachable queries
     `infeasible` from the scene's grid (SupervisorConfig); max_queued: plan requests that may wait for
     the cores at once (SupervisorConfig); restart_stale_s: a scene change restarts a race's
-    round that ran this long on an older scene (SupervisorConfig)."""
+    round that ran this long on an older scene (SupervisorConfig); worker_nice: niceness the
+    local workers add once ready (SupervisorConfig)."""
 
     scenario: str = DEFAULT_SCENARIO
     robot_file: Path | None = None
@@ -128,6 +130,7 @@ class DaemonConfig:
     max_queued: int = RACE_MAX_QUEUED
     reachability: bool = True
     restart_stale_s: float = RACE_STALE_RESTART_S
+    worker_nice: int = WORKER_NICE
     #: the shared secret remote workers must prove (none: no remote worker is admitted)
     worker_secret_file: Path | None = None
 
@@ -237,6 +240,7 @@ def _daemon_supervisor(config: DaemonConfig, scenario: str) -> Supervisor:
             max_deadline_ms=config.max_deadline_ms,
             reachability=config.reachability,
             restart_stale_s=config.restart_stale_s,
+            worker_nice=config.worker_nice,
         )
     )
 

@@ -20,6 +20,7 @@ from metaplanner.constants import (
     RACE_MAX_DEADLINE_MS,
     RACE_MAX_QUEUED,
     RACE_STALE_RESTART_S,
+    WORKER_NICE,
 )
 from metaplanner.errors import MetaplannerError
 from metaplanner.guidance.haptics import GuidanceConfig
@@ -89,11 +90,17 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
         help="never answer a query infeasible from the scene's grid at resolution (every unreachable query then runs to its deadline)",
     )
     p.add_argument(
+        "--worker-nice",
+        type=int,
+        default=WORKER_NICE,
+        metavar="N",
+        help="niceness the local workers add once ready, so the daemon answers on time on a machine whose cores they fill (0: the daemon's own priority, for a computer that only plans; default: %(default)s)",
+    )
+    p.add_argument(
         "--restart-stale-ms",
-        type=_restart_stale_ms,
-        default=RACE_STALE_RESTART_S * 1000.0,
+        default=f"{RACE_STALE_RESTART_S * 1000.0:g}",
         metavar="MS",
-        help="a scene change restarts a race's round that has run this long on an older scene, doubling per restart of one race; 'never' lets jobs finish against the scene they started on (default: %(default)g)",
+        help="a scene change restarts a race's round that has run this long on an older scene, doubling per restart of one race; 'never' lets jobs finish against the scene they started on (default: %(default)s)",
     )
     p.add_argument(
         "--rrd", metavar="FILE", help="record the races to a Rerun .rrd file (dashboard)"
@@ -150,19 +157,19 @@ def dynamic_configs(args: argparse.Namespace) -> tuple[GuidanceConfig, TrackingC
         raise MetaplannerError(str(e)) from None
 
 
-def _restart_stale_ms(text: str) -> float:
-    """`--restart-stale-ms`: a positive number of milliseconds, or `never`."""
+def _restart_stale_s(text: str) -> float:
+    """`--restart-stale-ms`: a positive number of milliseconds, or `never` [s]."""
     if text.strip().lower() == "never":
         return float("inf")
     try:
         ms = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected milliseconds or 'never', got {text!r}"
-        ) from None
+        ms = math.nan
     if not (math.isfinite(ms) and ms > 0):
-        raise argparse.ArgumentTypeError(f"expected milliseconds > 0 or 'never', got {text!r}")
-    return ms
+        raise MetaplannerError(
+            f"--restart-stale-ms: expected milliseconds > 0 or 'never', got {text!r}"
+        )
+    return ms / 1000.0
 
 
 def _arms(text: str | None) -> tuple[str, ...] | None:
@@ -181,6 +188,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
         raise MetaplannerError("--robot and --scene go together")
     if args.workers < 1:
         raise MetaplannerError("--workers must be >= 1")
+    if not 0 <= args.worker_nice <= 19:
+        raise MetaplannerError(f"--worker-nice must be in [0, 19], got {args.worker_nice}")
     if args.zenoh_config and not Path(args.zenoh_config).is_file():
         raise MetaplannerError(f"--zenoh-config {args.zenoh_config}: no such file")
     guidance, tracking = dynamic_configs(args)
@@ -241,7 +250,8 @@ def _serve_config(
         max_deadline_ms=args.max_deadline_ms,
         max_queued=args.max_queued,
         reachability=args.reachability,
-        restart_stale_s=args.restart_stale_ms / 1000.0,
+        restart_stale_s=_restart_stale_s(args.restart_stale_ms),
+        worker_nice=args.worker_nice,
         arms=_arms(args.arms),
         worker_secret_file=_secret_file(args.worker_secret_file),
     )

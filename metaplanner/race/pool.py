@@ -11,7 +11,7 @@ import threading
 import time
 from functools import partial
 
-from metaplanner.constants import WORKER_CLOSE_TIMEOUT_S
+from metaplanner.constants import WORKER_CLOSE_TIMEOUT_S, WORKER_NICE
 from metaplanner.race import wire
 from metaplanner.race.environment import EnvironmentFactory
 from metaplanner.race.slots import OnDeath, OnMessage, WorkerFactory
@@ -34,13 +34,14 @@ class LocalWorker:
         on_death: OnDeath,
         *,
         environment: EnvironmentFactory,
+        nice: int = WORKER_NICE,
     ) -> None:
         self.slot, self.generation = slot, generation
         ctx = mp.get_context("spawn")
         self._conn, child = ctx.Pipe(duplex=True)
         self.process = ctx.Process(
             target=process_main,
-            args=(child, wire.pack(init), environment),
+            args=(child, wire.pack(init), environment, nice),
             name=f"metaplanner-worker-{slot}",
             daemon=True,
         )
@@ -107,6 +108,7 @@ class LocalWorker:
             self._reader.join(0.05)
 
 
-def local_workers(environment: EnvironmentFactory) -> WorkerFactory:
-    """The factory of local worker processes that load their environment with `environment`."""
-    return partial(LocalWorker, environment=environment)
+def local_workers(environment: EnvironmentFactory, nice: int = WORKER_NICE) -> WorkerFactory:
+    """The factory of local worker processes that load their environment with `environment`
+    and lower their priority by `nice` levels once ready."""
+    return partial(LocalWorker, environment=environment, nice=nice)

@@ -42,6 +42,7 @@ from metaplanner.constants import (
     ROADMAP_MAX_VERTICES,
     SUPERVISOR_SWITCH_INTERVAL_S,
     SUPERVISOR_TICK_S,
+    WORKER_NICE,
 )
 from metaplanner.model.scene import Mutation, SceneError
 from metaplanner.model.schema import mutation_to_spec, obstacle_to_spec
@@ -78,7 +79,8 @@ class SupervisorConfig:
     reachability: answer unreachable queries `infeasible` from the scene's grid at resolution
     (race/reachability.py; robots whose grid is small). restart_stale_s: a scene change
     restarts a race's round that has run this long on an older scene (doubling per restart;
-    inf: never, jobs finish against the scene they started on)."""
+    inf: never, jobs finish against the scene they started on). worker_nice: niceness the
+    local workers add once ready (0: the supervisor's own priority)."""
 
     scenario: str
     workers: int = 2
@@ -95,6 +97,7 @@ class SupervisorConfig:
     max_deadline_ms: float = RACE_MAX_DEADLINE_MS
     reachability: bool = True
     restart_stale_s: float = RACE_STALE_RESTART_S
+    worker_nice: int = WORKER_NICE
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -103,6 +106,8 @@ class SupervisorConfig:
             raise ValueError("max_queued must be >= 1")
         if not self.max_deadline_ms > 0:
             raise ValueError("max_deadline_ms must be > 0")
+        if not 0 <= self.worker_nice <= 19:
+            raise ValueError("worker_nice must be in [0, 19]")
         if not self.restart_stale_s > 0:  # NaN too
             raise ValueError("restart_stale_s must be > 0 (inf: never)")
         if not self.arms and self.roadmap_arm is None:
@@ -150,7 +155,7 @@ class Supervisor:
         self.worker_deaths: deque[dict[str, Any]] = deque(maxlen=RACE_MAX_WORKER_DEATHS)
         self._slots = Slots(
             config.workers,
-            worker_factory or local_workers(environment),
+            worker_factory or local_workers(environment, config.worker_nice),
             self._init_message,
             self._on_worker_message,
             self._on_worker_death,

@@ -269,7 +269,9 @@ def _cancelled(job: Job, scene_version: int, why: str) -> Result:
     )
 
 
-def process_main(conn: Any, init_bytes: bytes, environment: EnvironmentFactory) -> None:
+def process_main(
+    conn: Any, init_bytes: bytes, environment: EnvironmentFactory, nice: int = WORKER_NICE
+) -> None:
     """Entry point of a local worker process (multiprocessing, spawn)."""
     import signal
 
@@ -281,7 +283,7 @@ def process_main(conn: Any, init_bytes: bytes, environment: EnvironmentFactory) 
         init = unpack_to_worker(init_bytes)
         if not isinstance(init, Init):
             raise ProtocolError(f"the first message must be init, got {type(init).__name__}")
-        serve(conn, init, environment, nice=WORKER_NICE)
+        serve(conn, init, environment, nice=nice)
     finally:
         with contextlib.suppress(OSError):
             conn.close()

@@ -4,6 +4,7 @@ in one line with exit code 2, with nothing left running."""
 
 from __future__ import annotations
 
+import os
 import signal
 import time
 from pathlib import Path
@@ -36,7 +37,9 @@ def served(tmp_path_factory) -> tuple[Daemon, Path]:
     (tmp / "tmpdir").mkdir()
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("TMPDIR", str(tmp / "tmpdir"))
-        d = start_daemon("--robot", str(PLANAR), "--scene", str(scene), "--workers", "1")
+        d = start_daemon(
+            "--robot", str(PLANAR), "--scene", str(scene), "--workers", "1", "--worker-nice", "0"
+        )
     try:
         yield d, tmp
     finally:
@@ -56,6 +59,16 @@ def test_serve_a_robot_file_and_a_scene_file(served):
         assert r["status"] == "solved", r
     # the scenario the workers read lives in the daemon's own temporary directory
     assert any(p.name.startswith("metaplanner-serve-") for p in (tmp / "tmpdir").iterdir())
+
+
+def test_serve_worker_nice_0_keeps_the_workers_at_the_daemons_priority(served):
+    """(the default, 5, is read by tests/race/test_supervisor.py)"""
+    d, _ = served
+    with d.client() as c:
+        c.wait_alive(10)
+        pids = [w["pid"] for w in c.stats()["workers"]]
+    mine = os.getpriority(os.PRIO_PROCESS, 0)  # the daemon inherited it
+    assert pids and all(os.getpriority(os.PRIO_PROCESS, p) == mine for p in pids)
 
 
 def test_the_served_scenarios_directory_is_removed_at_shutdown(tmp_path, monkeypatch):
@@ -91,6 +104,9 @@ def test_a_busy_endpoint_is_one_line_and_exit_code_2(served, capsys):
         ),
         (["--arms", "RRT-vis,RRT-vis"], "error: arms: RRT-vis, RRT-vis names an arm twice"),
         (["--arms", ","], "error: --arms: name at least one arm"),
+        (["--worker-nice", "20"], "error: --worker-nice must be in [0, 19], got 20"),
+        (["--restart-stale-ms", "0"], "expected milliseconds > 0 or 'never', got '0'"),
+        (["--restart-stale-ms", "soon"], "expected milliseconds > 0 or 'never', got 'soon'"),
     ],
 )
 def test_bad_serve_arguments_are_one_line_and_exit_code_2(args, error, capsys):
