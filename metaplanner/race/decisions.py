@@ -83,10 +83,26 @@ class Decisions:
         self._thread: threading.Thread | None = None
         self.drawn_ahead = 0  # decisions the thread has drawn
         self.reused = 0  # races that took a decision another race had used already
-        #: The last decision `decide` returned: {jobs, predicted_p_deadline, ...}: the policy's
-        #: own (adaptive: the expectation it maximised) or, for a policy that does not
-        #: predict, equation 2 on the point estimates of what it chose.
-        self.last: dict[str, Any] = {}
+        self._last: dict[str, Any] = {}
+        #: a decision of a policy that does not predict, whose prediction is not made yet
+        self._unpredicted: tuple[PolicyBase, AllocationRequest, tuple[Job, ...]] | None = None
+
+    @property
+    def last(self) -> dict[str, Any]:
+        """The last decision `decide` returned: {jobs, predicted_p_deadline, ...}: the policy's
+        own (adaptive: the expectation it maximised) or, for a policy that does not predict,
+        equation 2 on the point estimates of what it chose, made when first read (after the
+        race's jobs are out: the survival curves cost most of a fixed policy's dispatch)."""
+        if self._unpredicted is not None:
+            policy, req, jobs = self._unpredicted
+            self._unpredicted = None
+            self._last = _info(policy, req, jobs, self.stats)
+        return self._last
+
+    @last.setter
+    def last(self, info: dict[str, Any]) -> None:
+        self._unpredicted = None
+        self._last = info
 
     def _entry(self, policy: PolicyBase) -> _Policy:
         e = self._policies.get(id(policy))
@@ -112,7 +128,11 @@ class Decisions:
             t0 = time.perf_counter()
             jobs = policy.allocate(req, self.stats, rng)
             e.costs.append((time.perf_counter() - t0) * 1000)
-            self.last = _info(policy, req, jobs, self.stats)
+            own = _own_info(policy)
+            if own is not None:
+                self.last = own
+            else:
+                self._unpredicted = (policy, req, tuple(jobs))
         # the cheapest of its last decisions: a pause of the process (GIL, scheduler) only
         # ever makes one look dearer, so a cheap policy is never sent ahead by a hiccup
         cheapest = min(e.costs)
@@ -243,14 +263,22 @@ class Decisions:
         return time.perf_counter() + DECISION_PAUSE_FACTOR * spent
 
 
+def _own_info(policy: PolicyBase) -> dict[str, Any] | None:
+    """The policy's own record of the decision it just made, if it predicts."""
+    own = getattr(policy, "last_decision", None)
+    if isinstance(own, dict) and "predicted_p_deadline" in own:
+        return {**own, "policy": policy.name}
+    return None
+
+
 def _info(
     policy: PolicyBase, req: AllocationRequest, jobs: Sequence[Job], stats: TimeToSolutionStats
 ) -> dict[str, Any]:
     """What a decision predicted (with the policy's lock held: its last_decision is this
     decision's)."""
-    own = getattr(policy, "last_decision", None)
-    if isinstance(own, dict) and "predicted_p_deadline" in own:
-        return {**own, "policy": policy.name}
+    own = _own_info(policy)
+    if own is not None:
+        return own
     keys = [j.stats_key for j in jobs if j.stats_key is not None]
     p = point_prediction(stats, keys, req.estimation_contexts(stats), req.deadline_ms)
     return {

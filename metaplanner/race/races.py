@@ -307,6 +307,8 @@ class Races:
             return
         self.latencies.add("waited", (now - submitted) * 1000.0)
         self.latencies.add("dispatch", (time.perf_counter() - now) * 1000.0)
+        # what the first round's decision predicted, found now that its jobs are out
+        race.decision = self.last_decision = {"race": race.rid, **self.decisions.last}
         bad = check_request(self.world, req.start, req.goal) if check_after else None
         if self._obs:  # the event's data is only built for someone
             self._obs.emit("race_start", **records.started(race))
@@ -397,8 +399,6 @@ class Races:
         if race.rounds > 1:  # a later round has only the time that is left
             alloc = alloc.with_deadline(max(RACE_MIN_JOB_BUDGET_MS, self._left_ms(race)))
         jobs = self.decisions.decide(race.policy, alloc, self._rng)
-        if race.rounds == 1:
-            race.decision = self.last_decision = {"race": race.rid, **self.decisions.last}
         live = sorted(self._slots.live(), key=self._slots.busyness)
         for slot, job in assign(jobs, live, self.arms):
             if job.kind == "roadmap_grow":
