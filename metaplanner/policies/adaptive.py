@@ -48,6 +48,10 @@ class AdaptiveConfig:
         switching streams of dfl-door-narrow, scara-door and scara-door-many (40 queries
         each) it solved the same queries and was slower at the median or p95 on most of
         them (the evidence split over more contexts is explored again in each).
+    cautious_start: True (default) = while arms are untried, a race keeps an arm that has
+        solved beside the untried ones, and no core grows the roadmap (every P compared is
+        then the optimistic prior's); False = the untried arms first, on every core (the
+        behaviour before, for comparison).
     """
 
     explore_every: int = 25
@@ -58,6 +62,7 @@ class AdaptiveConfig:
     draws: int = 24
     max_enumerated: int = 256
     query_aware: bool = False
+    cautious_start: bool = True
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -101,6 +106,15 @@ class AdaptiveConfig:
 
 
 @dataclass(frozen=True)
+class _Evidence:
+    """Per candidate: no sample yet in the contexts estimated from (untried), and at least
+    one solved run there (proven)."""
+
+    untried: np.ndarray
+    proven: np.ndarray
+
+
+@dataclass(frozen=True)
 class _Scored:
     counts: tuple[int, ...]
     p: float  # expected P(path by the deadline)
@@ -114,12 +128,17 @@ class AdaptivePolicy(PolicyBase):
     Candidates: each single-query arm as a solve (any number of instances: equal arms get
     different seeds) and, when the roadmap is ready, one roadmap query (at most one: a query
     on the same map is deterministic). Ties (within `p_tolerance` of the best P): the race's
-    expected time capped at T, then more distinct untried arms, more distinct arms, at random.
+    expected time capped at T, then a race that keeps an arm which has solved before (the
+    untried arms are explored beside a known one, not instead of it: on vishard10 a second
+    query that raced the two untried RRTs timed out where the proven BiRRT-vis solves in
+    50 ms), then more distinct untried arms, more distinct arms, at random.
     Exploration: the draws include the statistics' optimistic prior atom, whose share grows
     back as an arm's evidence ages (context-scoped forgetting), so an arm not run for a while
     gains expected value until it is tried again; plus the `explore_every` floor. A cold start
     (no data) sees every arm as certain to solve at once and races distinct arms.
-    Roadmap share (roadmap not ready, >= 2 cores): with P_full the best P on all cores,
+    Roadmap share (roadmap not ready, >= 2 cores, every arm tried: before that each P is the
+    optimistic prior's and growing would leave the query to an untried arm alone): with
+    P_full the best P on all cores,
     P_minus on one core fewer and P_ready the best P on one core fewer plus a roadmap query,
     one core grows the roadmap iff P_full - P_minus <= grow_loss, or
     roadmap_payoff * (P_ready - P_full) >= P_full - P_minus.
@@ -147,17 +166,20 @@ class AdaptivePolicy(PolicyBase):
             return jobs
         cands = self._candidates(req)
         look = self._outlook(req, cands, stats, rng)
-        untried = self._untried(req, cands, stats)
+        evidence = self._evidence(req, cands, stats)
         n = len(req.arms)
         q = n if req.roadmap_arm else None
         decision: dict[str, object] = {"roadmap_grow": False}
         grow = False
         if req.roadmap_ready:
-            best = self._best(look, req.cores, q, untried, rng, n)
+            best = self._best(look, req.cores, q, evidence, rng, n)
         else:
-            best = self._best(look, req.cores, None, untried, rng, n)
-            if q is not None and req.cores >= 2:
-                minus = self._best(look, req.cores - 1, None, untried, rng, n)
+            best = self._best(look, req.cores, None, evidence, rng, n)
+            # while an arm is untried, every P compared here is the optimistic prior's (1):
+            # growing would leave the query to one untried arm on one core
+            untried_arms = cfg.cautious_start and bool(evidence.untried[:n].any())
+            if q is not None and req.cores >= 2 and not untried_arms:
+                minus = self._best(look, req.cores - 1, None, evidence, rng, n)
                 with_query = np.asarray(minus.counts)
                 with_query[q] += 1
                 p_ready = float(look.score(with_query)[0][0])
@@ -215,8 +237,8 @@ class AdaptivePolicy(PolicyBase):
             options.append((k, c))
         if not options:
             return None
-        untried = self._untried(req, cands, stats)
-        best = self._rank(look, np.asarray([c for _, c in options]), untried, rng)
+        evidence = self._evidence(req, cands, stats)
+        best = self._rank(look, np.asarray([c for _, c in options]), evidence, rng)
         k = next(k for k, c in options if tuple(c) == best.counts)
         self._note_run(req.pooled_context, [cands[k]], count_query=False)
         return cands[k]
@@ -247,12 +269,14 @@ class AdaptivePolicy(PolicyBase):
     ) -> tuple[tuple[str, float], ...]:
         return req.estimation_contexts(stats, pooled=not self.config.query_aware)
 
-    def _untried(
+    def _evidence(
         self, req: AllocationRequest, cands: Sequence[Job], stats: TimeToSolutionStats
-    ) -> np.ndarray:
+    ) -> _Evidence:
         ctxs = [c for c, _ in self._contexts(req, stats)]
-        return np.asarray(
-            [not any(stats.has_data(j.stats_key or "", c) for c in ctxs) for j in cands]
+        keys = [j.stats_key or "" for j in cands]
+        return _Evidence(
+            np.asarray([not any(stats.has_data(k, c) for c in ctxs) for k in keys]),
+            np.asarray([any(stats.counts(k, c)[0] > 0 for c in ctxs) for k in keys]),
         )
 
     def _best(
@@ -260,7 +284,7 @@ class AdaptivePolicy(PolicyBase):
         look: Outlook,
         cores: int,
         query: int | None,
-        untried: np.ndarray,
+        evidence: _Evidence,
         rng: np.random.Generator,
         n_solve: int | None = None,
     ) -> _Scored:
@@ -276,7 +300,7 @@ class AdaptivePolicy(PolicyBase):
             sub = multisets(len(opts), cores, limited)
             counts = np.zeros((len(sub), k), dtype=int)
             counts[:, opts] = sub
-            return self._rank(look, counts, untried, rng)
+            return self._rank(look, counts, evidence, rng)
         chosen = np.zeros(k, dtype=int)  # greedy, one core at a time (submodular)
         for _ in range(cores):
             steps = []
@@ -286,18 +310,23 @@ class AdaptivePolicy(PolicyBase):
                 c = chosen.copy()
                 c[i] += 1
                 steps.append(c)
-            chosen = np.asarray(self._rank(look, np.asarray(steps), untried, rng).counts)
-        return self._rank(look, chosen[None, :], untried, rng)
+            chosen = np.asarray(self._rank(look, np.asarray(steps), evidence, rng).counts)
+        return self._rank(look, chosen[None, :], evidence, rng)
 
     def _rank(
-        self, look: Outlook, counts: np.ndarray, untried: np.ndarray, rng: np.random.Generator
+        self, look: Outlook, counts: np.ndarray, evidence: _Evidence, rng: np.random.Generator
     ) -> _Scored:
         p, t = look.score(counts)
         near = p >= p.max() - self.config.p_tolerance
         t_best = t[near].min()
         fastest = near & (t <= t_best + 1e-9 * look.grid[-1])
         present = counts > 0
-        variety = (present & untried).sum(axis=1) * 1000 + present.sum(axis=1)
+        anchored = (present & evidence.proven).any(axis=1) & self.config.cautious_start
+        variety = (
+            anchored * 1_000_000
+            + (present & evidence.untried).sum(axis=1) * 1000
+            + present.sum(axis=1)
+        )
         top = fastest & (variety == variety[fastest].max())
         pick = int(rng.choice(np.flatnonzero(top)))
         return _Scored(tuple(int(v) for v in counts[pick]), float(p[pick]), float(t[pick]))

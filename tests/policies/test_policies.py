@@ -205,18 +205,37 @@ def test_adaptive_follows_a_switch_of_the_best_arm():
 
 
 def test_adaptive_tries_every_untried_arm_first():
+    """Every query races an untried arm while there is one: two at a cold start, then one
+    beside an arm that has solved (all four within three queries on two cores)."""
     for seed in range(5):
         rng = np.random.default_rng(seed)
         stats = TimeToSolutionStats()
         pol = AdaptivePolicy()
         seen: set[str] = set()
-        for _ in range(2):
+        for i in range(3):
             req = AllocationRequest(2, 100.0, ("A", "B", "C", "D"), "c")
             jobs = pol.allocate(req, stats, rng)
-            seen |= {j.arm for j in jobs}
+            new = {j.arm for j in jobs} - seen
+            assert len(new) == (2 if i == 0 else 1), (i, jobs)
+            seen |= new
             for j in jobs:
                 stats.record(j.arm, "c", 50.0, False)
         assert seen == {"A", "B", "C", "D"}
+
+
+def test_adaptive_explores_untried_arms_beside_one_that_has_solved():
+    """A second query after the first solved: one core keeps the proven arm, the other
+    explores (racing two untried arms instead lost a vishard10 query to its deadline)."""
+    for seed in range(5):
+        rng = np.random.default_rng(seed)
+        stats = TimeToSolutionStats()
+        stats.record("A", "c", 40.0, False)  # A solved in 40 ms
+        pol = AdaptivePolicy()
+        req = AllocationRequest(2, 1000.0, ("A", "B", "C", "D"), "c")
+        arms = sorted(j.arm for j in pol.allocate(req, stats, rng))
+        assert arms[0] == "A" and arms[1] in ("B", "C", "D"), arms
+        bold = AdaptivePolicy(AdaptiveConfig(cautious_start=False))
+        assert "A" not in {j.arm for j in bold.allocate(req, stats, rng)}
 
 
 def test_adaptive_grows_the_roadmap_when_a_core_can_be_spared_then_races_its_query():
