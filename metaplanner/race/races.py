@@ -360,7 +360,6 @@ class Races:
         self._reply(race.future, reply, race)
         self._ended(race)
 
-    # -- 2. and 3. the policy's jobs, dispatched ---------------------------------------------
     # -- 9. the scene changed under the race ---------------------------------------------
     def scene_changed(self) -> None:
         """Called after the new scene went out to the workers: a round that has run long enough
@@ -392,6 +391,7 @@ class Races:
         except ValueError as e:
             self._abort(race, Status.INVALID_REQUEST, f"policy: {e}")
 
+    # -- 2. and 3. the policy's jobs, dispatched ---------------------------------------------
     def _round(self, race: Race) -> None:
         race.rounds += 1
         race.round_started = time.perf_counter()
