@@ -99,7 +99,10 @@ def ask(
     ledger.count(tried=1)
     answered = [(ok, data) for ok, data in replies if ok or _structured(data) is not None]
     if not answered:  # nothing, or only a Zenoh error (e.g. its "Timeout")
-        if was_up and live.gen == gen and not replies:
+        # asked at once, before the wait below lets this client's session catch up: a query
+        # that ended at once with no reply because the session had not seen the daemon yet
+        own_down = not replies and rtt < 1.0 and not client.is_alive(0.2)
+        if was_up and live.gen == gen and not replies and not own_down:
             # a daemon that is going away may drop its queryable before its token's
             # disappearance reaches this client: wait a moment for the token's news
             end = time.monotonic() + DOWN_GRACE_S
@@ -107,7 +110,7 @@ def ask(
                 time.sleep(0.05)
         if not was_up or live.gen != gen or not live.up.is_set():
             ledger.count(refused_while_down=1)
-        elif not replies and rtt < 1.0 and not client.is_alive(0.5):
+        elif own_down:
             ledger.count(not_connected=1)
         else:
             ledger.count(lost=1)
