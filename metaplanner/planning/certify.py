@@ -309,6 +309,8 @@ class PaddedCertifier:
             core.scan_states(q, np.arange(len(q)), 0, False, codes)
             self.states += len(q)
             ok = codes == FREE
+            if k < CERTIFY_LEVELS - 1 and self._hits(q[~ok]):
+                return False  # a state collides as it is: no finer level can prove the path
             last = np.zeros(len(q), dtype=bool)
             last[first + n] = True  # a piece's last state starts no step
             starts = np.flatnonzero(~last)
@@ -317,3 +319,16 @@ class PaddedCertifier:
                 return True
             a, b = q[bad], q[bad + 1]
         return False
+
+    def _hits(self, q: np.ndarray) -> bool:
+        """Any of these states collides with the unpadded obstacles (a proven hit): without
+        this a colliding path was refined through every level up to CERTIFY_MAX_STATES states
+        (0.13 s on scara-door, seconds on a loaded machine, on the supervisor's thread)."""
+        from metaplanner.planning.collision.core import HIT
+
+        if len(q) == 0:
+            return False
+        codes = np.zeros(len(q), dtype=np.int64)
+        self.core.scan_states(np.ascontiguousarray(q), np.arange(len(q)), 0, False, codes)
+        self.states += len(q)
+        return bool(np.any(codes == HIT))

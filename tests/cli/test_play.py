@@ -26,7 +26,9 @@ FAST = ["--speed", "4", "--duration", "3", "--deadline-ms", "20000"]
 def _play(tmp_path, capsys, *args: str) -> dict:
     out = tmp_path / "play.json"
     rc = main(["play", *args, "--json", str(out)])
-    text = capsys.readouterr().out
+    cap = capsys.readouterr()
+    text = cap.out
+    assert out.exists(), f"play exited {rc} without a result: {cap.err.strip()}\n{text}"
     result = json.loads(out.read_text())
     assert rc == (0 if result["summary"]["invalid_paths_published"] == 0 else 1), text
     assert "latency" in text and "without path" in text and "door with" in text

@@ -148,6 +148,19 @@ def test_the_padded_check_follows_scene_updates(planar):
     assert certify.path_free(world, path)
 
 
+def test_a_path_through_an_obstacle_is_refused_at_the_first_level_it_meets_it():
+    """scara-door's straight start -> goal swings the door mesh through a pillar. A state that
+    collides unpadded ends the proof (it was refined through every level to 44,308 states, a
+    supervisor stalled for seconds re-checking a path on a changed scene)."""
+    sc = app.scenario("scara-door")
+    world = app.world_for(sc, sc.scene())
+    path = np.array([sc.start, sc.goal], dtype=float)
+    assert independent_collisions(sc.robot, world.scene, path, factor=2.0) != []
+    cert = certify.PaddedCertifier(world, world.core)
+    assert not cert.path_free(path)
+    assert 0 < cert.states < 1_000  # one level's states and their unpadded re-check
+
+
 def test_a_mesh_against_a_mesh_is_proved_by_exact_distances():
     sc = app.scenario("bracket-slot-room")
     world = app.world_for(sc, sc.scene())
