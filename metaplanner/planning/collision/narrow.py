@@ -261,6 +261,29 @@ def field_bounds(root, msh, p, stack):
 
 
 @njit(**JIT)
+def _field_rounded(root, msh, kind, p, R, t, stack):
+    """A capsule or cylinder (mesh frame) settled by the mesh's distance field when it can
+    be: FREE when every sample of its (outer capsule's) axis lies farther from the surface
+    than the radius plus half the sample spacing, HIT (a capsule) when a sample lies nearer
+    than the radius; else UNDECIDED. Near a dense mesh this spares testing every triangle
+    within the shape's box (a person beside scara-door's panel: 86-359 us per free state)."""
+    s0, sd, r = _segment(kind, p, R, t, False)
+    length = math.sqrt(dot(sd, sd))
+    n = max(1, math.ceil(length / (2.0 * msh[root - 1, 3])))
+    slack = 0.5 * length / n
+    free = True
+    for i in range(n + 1):
+        lower, upper = field_bounds(root, msh, madd(s0, sd, i / n), stack)
+        if kind == CAPSULE and upper < r:
+            return HIT
+        if lower <= r + slack:
+            if kind != CAPSULE:
+                return UNDECIDED
+            free = False
+    return FREE if free else UNDECIDED
+
+
+@njit(**JIT)
 def mesh_convex(root, msh, Rm, tm, kind, p, R, t, stack):
     """A mesh (pose Rm, tm) against a convex shape (pose R, t). stack: int64 scratch for the
     traversal (too deep a traversal answers UNDECIDED)."""
@@ -274,6 +297,11 @@ def mesh_convex(root, msh, Rm, tm, kind, p, R, t, stack):
             return FREE
         if upper < p[0]:
             return HIT
+    if kind in (CAPSULE, CYLINDER):
+        settled = _field_rounded(root, msh, kind, p, rel, c, stack)
+        if settled != UNDECIDED:
+            return settled
+    s0, sd, sr = _segment(kind, p, rel, c, False)  # a rounded shape's nodes: by its axis
     code = FREE
     top = 0
     stack[0] = root
@@ -288,6 +316,19 @@ def mesh_convex(root, msh, Rm, tm, kind, p, R, t, stack):
                 d2 += x * x
             if d2 > r2:
                 continue
+        elif kind == CAPSULE:
+            m = (
+                0.5 * (msh[k, 0] + msh[k, 3]),
+                0.5 * (msh[k, 1] + msh[k, 4]),
+                0.5 * (msh[k, 2] + msh[k, 5]),
+            )
+            hk = (
+                0.5 * (msh[k, 3] - msh[k, 0]),
+                0.5 * (msh[k, 4] - msh[k, 1]),
+                0.5 * (msh[k, 5] - msh[k, 2]),
+            )
+            if segment_box_d2(sub(s0, m), sd, hk) > sr * sr:
+                continue  # the node's box is farther from the axis than the radius
         elif not aabb_obb_overlap(
             (msh[k, 0], msh[k, 1], msh[k, 2]), (msh[k, 3], msh[k, 4], msh[k, 5]), c, rel, h
         ):

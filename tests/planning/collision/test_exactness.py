@@ -114,3 +114,50 @@ def test_every_pair_of_shape_kinds_agrees_with_fcl(a, b):
     assert np.mean(codes == UNDECIDED) <= 0.005
     assert np.array_equal(world.validity(q, stop_at_first=False), truth)  # undecided settled
     assert 0.05 < truth.mean() < 0.95  # both kinds occur
+
+
+@pytest.mark.parametrize("kind", ["capsule", "cylinder"])
+def test_a_rounded_obstacle_beside_a_dense_mesh_agrees_with_fcl(kind):
+    """A person-sized capsule (or cylinder) at random places around scara-door's
+    29,744-triangle panel, many within a few centimetres of it: the distance-field and axis
+    prunes of a rounded shape against a mesh (narrow.py) stay exact."""
+    from metaplanner.model.scene import Mutation, MutationOp
+
+    sc = app.scenario("scara-door")
+    rng = np.random.default_rng(zlib.crc32(kind.encode()))
+    q = rng.uniform(sc.robot.lower, sc.robot.upper, (300, sc.robot.dof))
+    scene = Scene([])
+    world = CollisionWorld(sc.robot, scene)
+    shapes = [fcl.CollisionObject(fcl_geometry(s), fcl.Transform()) for s in world.shapes]
+    req = fcl.CollisionRequest()
+    mesh = world.shapes[-1]  # the door panel
+    codes, truth = [], []
+    for n, poses in enumerate(world.geometry_poses(q)):
+        r, length = rng.uniform(0.05, 0.3), rng.uniform(0.2, 1.2)
+        # lying along the panel beside one of its faces, a few centimetres off or into it
+        tri = poses[-1][:3, :3] @ mesh.vertices[mesh.faces[rng.integers(len(mesh.faces))]].T
+        tri = tri.T + poses[-1][:3, 3]
+        normal = np.cross(tri[1] - tri[0], tri[2] - tri[0])
+        normal /= np.linalg.norm(normal)
+        along = np.cross(normal, rng.normal(size=3))
+        along /= np.linalg.norm(along)
+        at = tri.mean(axis=0) + normal * (r + rng.uniform(-0.02, 0.05))
+        frame = np.column_stack([normal, np.cross(along, normal), along])  # z: the axis
+        pose = Pose.from_matrix(frame, at)
+        shape = Shape(kind, radius=float(r), length=float(length))
+        scene.apply(Mutation(MutationOp.UPSERT, "person", shape, pose))
+        codes.append(world.core.state(q[n])[0])
+        person = fcl.CollisionObject(
+            fcl_geometry(shape), fcl.Transform(pose.rotation(), np.array(pose.position))
+        )
+        for obj, m in zip(shapes, poses, strict=True):
+            obj.setTransform(fcl.Transform(m[:3, :3], m[:3, 3]))
+        hit = any(fcl.collide(o, person, req, fcl.CollisionResult()) for o in shapes) or any(
+            fcl.collide(shapes[i], shapes[j], req, fcl.CollisionResult())
+            for i, j in world.self_pairs
+        )
+        truth.append(not hit)
+    codes, truth = np.array(codes), np.array(truth)
+    assert not np.any((codes == FREE) & ~truth), "the core called a colliding state free"
+    assert not np.any((codes == HIT) & truth), "the core called a free state colliding"
+    assert 0.2 < truth.mean() < 0.8  # both occur
