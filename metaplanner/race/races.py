@@ -233,13 +233,18 @@ class Races:
         """Preempted: its jobs are cancelled (each still reports, censored at the time it
         ran) and it waits again with its own deadline."""
         race.suspended = True
-        for run in race.jobs.values():
-            self._slots.cancel(run)
+        self._cancel_jobs(race)
         self.current = None
         self.counters["preempted"] += 1
         self.pending.push(
             race.req, race.future, race.submitted, race.deadline, self.scene.version, race
         )
+
+    def _cancel_jobs(self, race: Race) -> list[str]:
+        """Cancel every running job of the race (each still reports); their ids."""
+        for run in race.jobs.values():
+            self._slots.cancel(run)
+        return list(race.jobs)
 
     def _resume(self, race: Race) -> None:
         race.suspended = False
@@ -354,8 +359,7 @@ class Races:
         """A query found bad after its jobs were sent: they are cancelled, nothing of the race
         enters the statistics, and the query gets its status."""
         race.done = race.refused = True
-        for run in race.jobs.values():
-            self._slots.cancel(run)
+        self._cancel_jobs(race)
         reply = PlanReply(status, [], None, 0.0, self.scene.version, race.req.id, error)
         self._reply(race.future, reply, race)
         self._ended(race)
@@ -373,10 +377,8 @@ class Races:
         if now >= race.deadline - RACE_MIN_ROUND_S:
             return
         race.restarts += 1
-        cancelled = list(race.jobs)
-        for run in race.jobs.values():
-            race.restarted.add(run.job_id)
-            self._slots.cancel(run)
+        cancelled = self._cancel_jobs(race)
+        race.restarted.update(cancelled)
         self.counters["stale_restarts"] += 1
         if self._obs:
             self._obs.emit(
@@ -523,8 +525,7 @@ class Races:
         assert result.solve is not None
         race.outcomes.append(JobOutcome(run.job, duration, "solved", race.budgets.get(run.job_id)))
         race.done = True
-        for other in race.jobs.values():  # 5. the losers, before anything else
-            self._slots.cancel(other)
+        self._cancel_jobs(race)  # 5. the losers, before anything else
         lat = self.latencies
         lat.add("queued", result.queued_ms)
         lat.add("wire", (received - run.sent_at) * 1000.0 - result.worker_ms - result.queued_ms)
@@ -641,8 +642,7 @@ class Races:
         cancelled (each still reports: a loser's time is a censored sample unless the race
         is refused)."""
         race.done = True
-        for run in race.jobs.values():
-            self._slots.cancel(run)
+        self._cancel_jobs(race)
         elapsed = (time.perf_counter() - race.started) * 1000.0
         reply = PlanReply(
             status,

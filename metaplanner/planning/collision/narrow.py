@@ -1,8 +1,11 @@
 """The narrow phase between two posed shapes, compiled: convex pairs in closed form (spheres,
 capsules and cylinders as swept segments, boxes by separating axes), meshes through their
-bounding-volume hierarchies (mesh against a convex shape: the shape's oriented box against
-the nodes, then exact triangle tests at the leaves; mesh against mesh: both trees at once,
-oriented boxes against each other, triangle pairs at the leaves).
+bounding-volume hierarchies (mesh against a convex shape: the shape's oriented box, or a
+capsule's axis, against the nodes, then exact triangle tests at the leaves; mesh against
+mesh: both trees at once, oriented boxes against each other, triangle pairs at the leaves).
+Spheres, capsules and cylinders near a mesh are first tried against the mesh's distance
+field (a lower and an upper bound of the distance at a point), which settles most of them
+without a triangle.
 
 A shape is (kind, params p (3-tuple), mesh root, R (row-major 9-tuple), t (3-tuple)); meshes are rows of one
 table `msh` (see tables.py): node rows (lo, hi, both children, or -(first triangle row + 1)
