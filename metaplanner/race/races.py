@@ -147,6 +147,9 @@ class Races:
             counters.setdefault(k, 0)
         self.current: Race | None = None
         self.ended_at = 0.0  # perf_counter: the last race replied
+        #: the last query to start found no live worker while one was being respawned (it
+        #: waits for it, to its deadline, rather than be refused)
+        self.waiting_for_workers = False
         #: allocation requests by what they say, oldest first (at most RACE_MAX_REQUESTS)
         self._requests: dict[tuple[Any, ...], AllocationRequest] = {}
         self._rids = itertools.count(1)
@@ -286,8 +289,13 @@ class Races:
             return
         live = self._slots.live()
         if not live:
+            if self._slots.respawning():  # every worker is between a death and its respawn
+                self.pending.push(req, fut, submitted, w.deadline, w.checked_at)
+                self.waiting_for_workers = True
+                return
             self.refuse(fut, req, Status.INTERNAL_ERROR, "no worker is running (see the log)")
             return
+        self.waiting_for_workers = False
         # a policy that reads the query's contexts needs them now; for any other, they are
         # found after the jobs are out (the recording needs them only when the race ends)
         qc = (
@@ -363,6 +371,19 @@ class Races:
         reply = PlanReply(status, [], None, 0.0, self.scene.version, race.req.id, error)
         self._reply(race.future, reply, race)
         self._ended(race)
+
+    def workers_back(self) -> None:
+        """The running race was left with no job because no worker was running (each died
+        while starting and backs off): once a slot has a worker again, a new round."""
+        race = self.current
+        if race is None or race.done or race.suspended or race.jobs or not self._slots.live():
+            return
+        if time.perf_counter() >= race.deadline - RACE_MIN_ROUND_S:
+            return
+        try:
+            self._round(race)
+        except ValueError as e:
+            self._abort(race, Status.INVALID_REQUEST, f"policy: {e}")
 
     # -- 9. the scene changed under the race ---------------------------------------------
     def scene_changed(self) -> None:
@@ -616,6 +637,11 @@ class Races:
                 self.timeout(w.race)
                 continue
             self.counters["expired_waiting"] += 1
+            why = (
+                "no worker was running: they are being respawned (see the log)"
+                if self.waiting_for_workers
+                else "it waited for races with earlier deadlines"
+            )
             reply = PlanReply(
                 Status.TIMEOUT,
                 [],
@@ -623,8 +649,7 @@ class Races:
                 0.0,
                 self.scene.version,
                 w.req.id,
-                f"no path within {w.req.deadline_ms:.0f} ms (it waited for races with"
-                " earlier deadlines)",
+                f"no path within {w.req.deadline_ms:.0f} ms ({why})",
             )
             self._reply(w.future, reply)
 

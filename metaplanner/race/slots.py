@@ -187,6 +187,10 @@ class Slots:
     def live(self) -> list[int]:
         return [i for i, s in enumerate(self.slots) if s.worker is not None]
 
+    def respawning(self) -> bool:
+        """A slot without a worker will get one (a local worker's backoff after deaths)."""
+        return any(s.worker is None and s.respawn_at is not None for s in self.slots)
+
     def broadcast(self, msg: wire.ToWorker) -> None:
         for s in self.slots:
             if s.worker is not None:
@@ -276,6 +280,7 @@ class Slots:
                 "ready": s.ready,
                 "busy": s.running is not None,
                 "pid": s.worker.pid if s.worker else None,
+                "respawning": s.worker is None and s.respawn_at is not None,
             }
             | ({"remote": True, "alive": s.worker is not None} if s.remote else {})
             for i, s in enumerate(self.slots)

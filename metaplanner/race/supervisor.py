@@ -367,6 +367,7 @@ class Supervisor:
             return
         self._races.check_deadline()
         self._slots.respawn_due(time.monotonic())
+        self._races.workers_back()
         self._races.start_next()
         if (
             self._races.current is None

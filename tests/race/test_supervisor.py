@@ -3,6 +3,7 @@ killed mid-race, scene updates, deadlines."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -56,7 +57,13 @@ def test_race_two_workers_winner_answers_loser_is_cancelled_and_stops(sup, arm6)
             lambda: (
                 sup.snapshot()["workers"]
                 == [
-                    {"slot": k, "ready": True, "busy": False, "pid": sup.worker_pids()[k]}
+                    {
+                        "slot": k,
+                        "ready": True,
+                        "busy": False,
+                        "pid": sup.worker_pids()[k],
+                        "respawning": False,
+                    }
                     for k in range(2)
                 ]
             )
@@ -97,6 +104,37 @@ def test_bad_requests_get_their_status_and_the_supervisor_keeps_serving(sup, arm
         sup.plan(PlanRequest(tuple(arm6.start), tuple(arm6.goal), 10_000)).result(30).status
         == Status.SOLVED
     )
+
+
+def test_a_plan_while_every_worker_is_respawning_waits_for_one(planar, tmp_path, monkeypatch):
+    """The only worker is killed and its successors exit as they start (a marker file makes
+    their environment exit), so the slot backs off with no process: a plan that comes then
+    waits for a worker, to its deadline, instead of `internal_error` at once (the soak on
+    scara-door had 7 such refusals while its fault injector kept both slots down), and a
+    race whose job was lost with a dying worker gets a new round once a worker is back
+    (it sat idle to its deadline)."""
+    from metaplanner.race.supervisor import Supervisor
+    from tests.support.environments import FAIL_MARKER_ENV, unless_marked
+
+    marker = tmp_path / "fail"
+    monkeypatch.setenv(FAIL_MARKER_ENV, str(marker))
+    config = SupervisorConfig(
+        "planar-2link-spheres", workers=1, policy="fixed:RRT-cla", roadmap_arm=None, seed=3
+    )
+    req = PlanRequest(tuple(planar.start), tuple(planar.goal), 1500, id="w")
+    with Supervisor(config, unless_marked) as s:
+        marker.touch()
+        s.kill_worker(0)
+        assert _wait(lambda: s.snapshot()["workers"][0]["respawning"], 20)
+        rep = s.plan(req).result(20)
+        assert rep.status == Status.TIMEOUT, rep  # at its deadline, not refused at once
+        fut = s.plan(dataclasses.replace(req, deadline_ms=30_000, id="v"))
+        time.sleep(0.5)
+        assert not fut.done()  # it waits: no worker, one coming
+        marker.unlink()
+        rep = fut.result(60)
+        assert rep.status == Status.SOLVED and rep.id == "v", rep.error
+        assert independent_collisions(planar.robot, s.scene, np.asarray(rep.path)) == []
 
 
 def test_worker_killed_mid_race_is_respawned_and_the_query_answered(planar):
