@@ -109,8 +109,8 @@ def test_bad_requests_get_their_status_and_the_supervisor_keeps_serving(sup, arm
 def test_a_plan_while_every_worker_is_respawning_waits_for_one(planar, tmp_path, monkeypatch):
     """The only worker is killed and its successors exit as they start (a marker file makes
     their environment exit), so the slot backs off with no process: a plan that comes then
-    waits for a worker, to its deadline, instead of `internal_error` at once (the soak on
-    scara-door had 7 such refusals while its fault injector kept both slots down), and a
+    waits for a worker, to its deadline, instead of `internal_error` at once (a soak's fault
+    injector kills workers while they start, so both slots can be down at once), and a
     race whose job was lost with a dying worker gets a new round once a worker is back
     (it sat idle to its deadline)."""
     from metaplanner.race.supervisor import Supervisor
