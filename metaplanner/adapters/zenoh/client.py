@@ -254,7 +254,8 @@ class PlannerClient:
         self, name: str, payload: Payload = None, *, timeout_s: float | None = None
     ) -> list[tuple[bool, bytes]]:
         """Query `<ns>/<name>` and return every reply as (ok, raw payload), none dropped or
-        decoded (for tools that count replies)."""
+        decoded (for tools that count replies). Raises DaemonNotSeen when there was none
+        because this client's session saw no daemon (the query reached nobody)."""
         return self._t.query_all(
             self._key(name),
             _bytes(payload),

@@ -320,6 +320,11 @@ class QueryFailed(Exception):
     (e.g. "Timeout")."""
 
 
+class DaemonNotSeen(QueryFailed):
+    """A query that got no reply because this session saw no daemon's liveliness token when
+    it ended (it reached nobody: a daemon down, or one this session has not found yet)."""
+
+
 class Handle:
     """Something declared that close() undeclares (a subscriber)."""
 
@@ -348,12 +353,14 @@ class ZenohClientTransport:
 
     def _replies(
         self, key: str, payload: bytes | None, timeout_s: float, alive_key: str | None
-    ) -> list[zenoh.Reply]:
-        """Every reply of one query. A query that ends at once with no reply at all while
-        this session sees the daemon's liveliness token (alive_key) reached no queryable: a
-        route this session has not learned yet (just after the daemon restarted, the token
-        can arrive before every declaration has). The daemon answers every query it gets,
-        so nothing ran: it is asked again, with a growing pause, within the timeout."""
+    ) -> tuple[list[zenoh.Reply], bool]:
+        """Every reply of one query, and False when it ended with none because this session
+        saw no daemon (no token on alive_key: the query reached nobody). A query that ends at
+        once with no reply at all while this session sees the daemon's liveliness token
+        reached no queryable: a route this session has not learned yet (just after the
+        daemon restarted, the token can arrive before every declaration has). The daemon
+        answers every query it gets, so nothing ran: it is asked again, with a growing pause,
+        within the timeout."""
         end = time.monotonic() + timeout_s
         pause = QUERY_RETRY_FIRST_S
         while True:
@@ -367,9 +374,9 @@ class ZenohClientTransport:
                 )
             )
             if replies or alive_key is None or end - time.monotonic() <= pause:
-                return replies
+                return replies, True
             if not self.alive(alive_key, min(QUERY_ALIVE_CHECK_S, left)):
-                return replies  # no daemon: fail fast, as before
+                return replies, False  # no daemon: fail fast, as before
             time.sleep(pause)
             pause = min(2.0 * pause, QUERY_RETRY_MAX_S)
 
@@ -378,7 +385,7 @@ class ZenohClientTransport:
     ) -> bytes:
         """The first reply's payload (an error reply's too, when it is JSON); raises
         QueryFailed when nobody answered or the reply is a Zenoh error."""
-        replies = self._replies(key, payload, timeout_s, alive_key)
+        replies, _ = self._replies(key, payload, timeout_s, alive_key)
         for r in replies:
             if r.ok is not None:
                 return r.ok.payload.to_bytes()
@@ -397,8 +404,11 @@ class ZenohClientTransport:
         self, key: str, payload: bytes | None, timeout_s: float, alive_key: str | None = None
     ) -> list[tuple[bool, bytes]]:
         """Every reply until the query ends, as (ok, payload): a tool that counts replies
-        (the soak: exactly one per request) sees duplicates and missing ones."""
-        replies = self._replies(key, payload, timeout_s, alive_key)
+        (the soak: exactly one per request) sees duplicates and missing ones. Raises
+        DaemonNotSeen when none came because this session saw no daemon."""
+        replies, seen = self._replies(key, payload, timeout_s, alive_key)
+        if not replies and not seen:
+            raise DaemonNotSeen(f"{key}: no reply: this session sees no daemon on {alive_key}")
         out = []
         for r in replies:
             if r.ok is not None:

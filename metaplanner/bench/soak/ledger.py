@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from metaplanner.adapters.zenoh.client import PlannerClient
+from metaplanner.adapters.zenoh.server import DaemonNotSeen
 
 #: A plan reply later than its deadline plus this, from the client's send [s], is late.
 LATE_MARGIN_S = 0.1
@@ -88,8 +89,11 @@ def ask(
     structured) and the round trip [s]."""
     gen, was_up = live.gen, live.up.is_set()
     t0, m0 = time.perf_counter(), time.monotonic()
+    not_seen = False  # the query ended because this client's session saw no daemon
     try:
         replies = client.request_all(key, payload, timeout_s=timeout_s)
+    except DaemonNotSeen as e:
+        replies, not_seen, err = [], True, str(e)
     except Exception as e:  # the session itself failed: no reply
         replies = []
         err = f"{type(e).__name__}: {e}"
@@ -101,7 +105,7 @@ def ask(
     if not answered:  # nothing, or only a Zenoh error (e.g. its "Timeout")
         # asked at once, before the wait below lets this client's session catch up: a query
         # that ended at once with no reply because the session had not seen the daemon yet
-        own_down = not replies and rtt < 1.0 and not client.is_alive(0.2)
+        own_down = not_seen or (not replies and rtt < 1.0 and not client.is_alive(0.2))
         if was_up and live.gen == gen and not replies and not own_down:
             # a daemon that is going away may drop its queryable before its token's
             # disappearance reaches this client: wait a moment for the token's news

@@ -56,3 +56,25 @@ def test_without_a_daemon_token_a_query_with_no_route_fails(peer):
         pytest.raises(ClientError, match="no reply"),
     ):
         c.request("stats")
+
+
+def test_request_all_says_when_its_session_saw_no_daemon(peer):
+    """A tool that counts replies (the soak) must tell a query that reached nobody from a lost
+    reply: request_all raises DaemonNotSeen, decided when the query ended (the soak asked the
+    session afterwards, by when a restarted daemon's token had arrived, and counted such a
+    query as lost)."""
+    from metaplanner.adapters.zenoh.server import DaemonNotSeen
+
+    session, endpoint = peer
+    with PlannerClient(endpoint, namespace="nobody", timeout_s=10.0) as c:
+        with pytest.raises(DaemonNotSeen, match="sees no daemon"):
+            c.request_all("stats")
+        token = session.liveliness().declare_token("nobody/alive")
+        timer = _answer_stats_later(session, "nobody", 0.3)
+        try:
+            c.wait_alive(10)
+            replies = c.request_all("stats")  # seen: asked again until the route is known
+            assert replies == [(True, b'{"api": 1, "late": true}')]
+        finally:
+            timer.join()
+            token.undeclare()
