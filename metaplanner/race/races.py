@@ -147,9 +147,6 @@ class Races:
             counters.setdefault(k, 0)
         self.current: Race | None = None
         self.ended_at = 0.0  # perf_counter: the last race replied
-        #: the last query to start found no live worker while one was being respawned (it
-        #: waits for it, to its deadline, rather than be refused)
-        self.waiting_for_workers = False
         #: allocation requests by what they say, oldest first (at most RACE_MAX_REQUESTS)
         self._requests: dict[tuple[Any, ...], AllocationRequest] = {}
         self._rids = itertools.count(1)
@@ -252,6 +249,11 @@ class Races:
     def _resume(self, race: Race) -> None:
         race.suspended = False
         self.current = race
+        self._round_or_abort(race)
+
+    def _round_or_abort(self, race: Race) -> None:
+        """A round of a race that has raced before; a policy that cannot serve it now (e.g.
+        an arm it needs has gone) ends it with invalid_request."""
         try:
             self._round(race)
         except ValueError as e:
@@ -291,11 +293,9 @@ class Races:
         if not live:
             if self._slots.respawning():  # every worker is between a death and its respawn
                 self.pending.push(req, fut, submitted, w.deadline, w.checked_at)
-                self.waiting_for_workers = True
                 return
             self.refuse(fut, req, Status.INTERNAL_ERROR, "no worker is running (see the log)")
             return
-        self.waiting_for_workers = False
         # a policy that reads the query's contexts needs them now; for any other, they are
         # found after the jobs are out (the recording needs them only when the race ends)
         qc = (
@@ -380,10 +380,7 @@ class Races:
             return
         if time.perf_counter() >= race.deadline - RACE_MIN_ROUND_S:
             return
-        try:
-            self._round(race)
-        except ValueError as e:
-            self._abort(race, Status.INVALID_REQUEST, f"policy: {e}")
+        self._round_or_abort(race)
 
     # -- 9. the scene changed under the race ---------------------------------------------
     def scene_changed(self) -> None:
@@ -409,10 +406,7 @@ class Races:
                 restarts=race.restarts,
                 cancelled=cancelled,
             )
-        try:
-            self._round(race)
-        except ValueError as e:
-            self._abort(race, Status.INVALID_REQUEST, f"policy: {e}")
+        self._round_or_abort(race)
 
     # -- 2. and 3. the policy's jobs, dispatched ---------------------------------------------
     def _round(self, race: Race) -> None:
@@ -639,7 +633,7 @@ class Races:
             self.counters["expired_waiting"] += 1
             why = (
                 "no worker was running: they are being respawned (see the log)"
-                if self.waiting_for_workers
+                if not self._slots.live()
                 else "it waited for races with earlier deadlines"
             )
             reply = PlanReply(

@@ -85,6 +85,11 @@ class Slot:
     def runs(self) -> list[JobRun]:
         return ([self.running] if self.running else []) + self.queued
 
+    @property
+    def respawning(self) -> bool:
+        """No process now, one to come (a local worker's backoff after deaths)."""
+        return self.worker is None and self.respawn_at is not None
+
 
 class Slots:
     """Every slot and every job in flight. `init_message(slot)` gives the message a
@@ -188,8 +193,8 @@ class Slots:
         return [i for i, s in enumerate(self.slots) if s.worker is not None]
 
     def respawning(self) -> bool:
-        """A slot without a worker will get one (a local worker's backoff after deaths)."""
-        return any(s.worker is None and s.respawn_at is not None for s in self.slots)
+        """A slot without a worker will get one."""
+        return any(s.respawning for s in self.slots)
 
     def broadcast(self, msg: wire.ToWorker) -> None:
         for s in self.slots:
@@ -280,7 +285,7 @@ class Slots:
                 "ready": s.ready,
                 "busy": s.running is not None,
                 "pid": s.worker.pid if s.worker else None,
-                "respawning": s.worker is None and s.respawn_at is not None,
+                "respawning": s.respawning,
             }
             | ({"remote": True, "alive": s.worker is not None} if s.remote else {})
             for i, s in enumerate(self.slots)

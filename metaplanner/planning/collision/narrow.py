@@ -320,16 +320,7 @@ def mesh_convex(root, msh, Rm, tm, kind, p, R, t, stack):
             if d2 > r2:
                 continue
         elif kind == CAPSULE:
-            m = (
-                0.5 * (msh[k, 0] + msh[k, 3]),
-                0.5 * (msh[k, 1] + msh[k, 4]),
-                0.5 * (msh[k, 2] + msh[k, 5]),
-            )
-            hk = (
-                0.5 * (msh[k, 3] - msh[k, 0]),
-                0.5 * (msh[k, 4] - msh[k, 1]),
-                0.5 * (msh[k, 5] - msh[k, 2]),
-            )
+            m, hk = _node_box(msh, k)
             if segment_box_d2(sub(s0, m), sd, hk) > sr * sr:
                 continue  # the node's box is farther from the axis than the radius
         elif not aabb_obb_overlap(
