@@ -95,6 +95,18 @@ BALL_RADIUS = 0.05
 _HIT_RADIUS, _ROOM_RADIUS = BALL_RADIUS + 0.07, BALL_RADIUS + 0.3
 
 
+def _connected(world) -> bool:
+    """Whether START and GOAL lie in one free area of the C-space grid: a cheap screen, so the
+    real planner is only asked about places that leave a way around the ball (a hopeless place
+    cost it its whole budget, and on a loaded machine the places ran out)."""
+    from metaplanner.planning.cspace import component_of, cspace_grid, free_components
+
+    grid, extent = cspace_grid(world, 90)
+    labels, _ = free_components(grid)
+    a, b = (component_of(labels, np.asarray(q), extent) for q in (START, GOAL))
+    return a != 0 and a == b
+
+
 def _ball_across(planar, path: np.ndarray) -> list[float]:
     """A place for the observed ball that the path runs into (at its smallest inflation) while
     the start and the goal stay free and a path around it exists (the real planner finds one)
@@ -110,14 +122,16 @@ def _ball_across(planar, path: np.ndarray) -> list[float]:
         scene.apply(ball)
         return app.world_for(planar, scene)
 
-    for x, y in itertools.product(np.arange(-1.75, 1.8, 0.25), repeat=2):
+    for x, y in itertools.product(np.arange(-1.75, 1.8, 0.125), repeat=2):
         x, y = float(x), float(y)
         if world_with(x, y, _HIT_RADIUS).check_path_dense(path):
             continue  # the smallest ball misses the path
         w = world_with(x, y, _ROOM_RADIUS)
         if not (w.is_valid(np.asarray(START)) and w.is_valid(np.asarray(GOAL))):
             continue
-        r = solve(w, app.registry().get("BiRRT-vis"), START, GOAL, seed=0, budget_ms=3000)
+        if not _connected(w):
+            continue
+        r = solve(w, app.registry().get("BiRRT-vis"), START, GOAL, seed=0, budget_ms=5000)
         if r.solved:
             return [x, y, 0.0]
     raise AssertionError("no place for a ball across the path")
