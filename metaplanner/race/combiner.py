@@ -11,12 +11,14 @@ without waiting: a Zenoh callback never blocks on the race. Handlers see one eve
 in submission order, exactly as on a single thread.
 
 Futures are resolved after the lock is released, so the callbacks they run (the service
-encoding and sending a reply) never hold up the next decision.
+encoding and sending a reply) never hold up the next decision. Work that no reply waits for
+(a race's bookkeeping) is queued with `later` and runs after them, as an event of its own.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections import deque
@@ -38,6 +40,7 @@ class Combiner:
         self._events: deque[tuple] = deque()
         self._lock = threading.Lock()
         self._done: list[tuple[Future, Any, BaseException | None, Stamp | None]] = []
+        self._later: list[Callable[[], None]] = []
 
     def submit(self, event: tuple) -> None:
         self._events.append(event)
@@ -51,7 +54,10 @@ class Combiner:
                 while self._events:
                     event = self._events.popleft()
                     try:
-                        self._handle(event)
+                        if event[0] == "later":
+                            event[1]()
+                        else:
+                            self._handle(event)
                     except Exception:
                         log.exception("supervisor: event %s failed", event[0])
                     try:
@@ -59,6 +65,10 @@ class Combiner:
                     except Exception:
                         log.exception("supervisor: scheduling failed")
                 done, self._done = self._done, []
+                # queued before the futures resolve: an event their callers submit next
+                # (a snapshot after a plan, say) comes after them
+                self._events.extend(("later", fn) for fn in self._later)
+                deferred, self._later = bool(self._later), []
             finally:
                 self._lock.release()
             for fut, value, exc, stamp in done:
@@ -70,6 +80,8 @@ class Combiner:
                     fut.set_exception(exc)
                 else:
                     fut.set_result(value)
+            if deferred:  # a thread woken by a future may be waiting for this one's core
+                os.sched_yield()
 
     def resolve(
         self,
@@ -81,6 +93,11 @@ class Combiner:
         """Resolve fut once the current event is done and the lock released (handlers only).
         stamp(perf_counter) is called just before, to time the hand-over."""
         self._done.append((fut, value, exc, stamp))
+
+    def later(self, fn: Callable[[], None]) -> None:
+        """Run fn (with the state lock) once the current event's futures are resolved
+        (handlers only)."""
+        self._later.append(fn)
 
     def held(self) -> bool:
         return self._lock.locked()
@@ -94,7 +111,7 @@ class Clock:
         self._submit, self._every = submit, every
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self._next = 0.0
+        self._next = float("inf")
         self._thread = threading.Thread(target=self._run, name="supervisor-clock", daemon=True)
 
     def start(self) -> None:
@@ -102,7 +119,7 @@ class Clock:
 
     def want(self, t: float) -> None:
         """Tick at t (or earlier); an earlier wish than the one waited for wakes the clock."""
-        if t < self._next or self._next <= time.perf_counter():
+        if t < self._next:
             self._next = t
             self._wake.set()
 
@@ -113,9 +130,17 @@ class Clock:
             self._thread.join(10)
 
     def _run(self) -> None:
+        """A wish that wakes the clock early only changes when it comes: the tick itself (an
+        event, the supervisor's state lock, the GIL) is spent only when due."""
+        last = time.perf_counter()
         while not self._stop.is_set():
-            self._wake.wait(min(self._every, max(0.0, self._next - time.perf_counter())))
-            self._wake.clear()
-            if self._stop.is_set():
-                return
+            now = time.perf_counter()
+            due = min(last + self._every, self._next)
+            if now < due:
+                self._wake.wait(due - now)
+                self._wake.clear()
+                continue
+            if now >= self._next:
+                self._next = float("inf")  # this wish is met; the tick's handler says the next
+            last = now
             self._submit(("tick",))

@@ -27,7 +27,7 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -98,6 +98,16 @@ class Decisions:
             self._unpredicted = None
             self._last = _info(policy, req, jobs, self.stats)
         return self._last
+
+    def prediction(self) -> Callable[[], dict[str, Any]]:
+        """`last`, to be read later: the race that took the decision reads it once its reply
+        is out (race/races.py), when another race may have decided since."""
+        if self._unpredicted is None:
+            info = self._last
+            return lambda: info
+        policy, req, jobs = self._unpredicted
+        self._unpredicted = None
+        return lambda: _info(policy, req, jobs, self.stats)
 
     @last.setter
     def last(self, info: dict[str, Any]) -> None:

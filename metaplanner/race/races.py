@@ -3,8 +3,14 @@
 1. A query arrives (`PlanRequest`: start, goal, deadline, optionally a policy by name). It is
    checked (shape, joint limits, start and goal free in the current scene) and a bad one gets
    its status, never a race: a query that waits is checked when it arrives; one that finds
-   the cores free is checked right after its jobs are sent, so the workers start meanwhile,
-   and if it is bad its jobs are cancelled and nothing of it is recorded. One race runs
+   the cores free is checked after its jobs are sent, when it first matters (the first job
+   that reports without a path, the deadline; never for a race won at once, whose path
+   proves it), and if it is bad its jobs are cancelled and nothing of it is recorded. The
+   rest of a race's bookkeeping (the decision's prediction, the query's contexts, the
+   statistics) waits until its reply is out too: on a machine whose scheduler keeps a woken
+   worker on the supervisor's core, every millisecond the supervisor works after sending a
+   job is a millisecond that job does not run (measured: the worker read its job 1.0-1.5 ms
+   after the send, 0.2 ms when nothing ran after it). One race runs
    at a time, on every core, and the next starts the moment the previous one has replied.
    A query's deadline runs from its arrival; waiting queries start earliest deadline first
    (race/queue.py), and one whose deadline is earlier than the running race's (by more than
@@ -69,6 +75,7 @@ import dataclasses
 import itertools
 import time
 from collections import OrderedDict
+from collections.abc import Callable
 from concurrent.futures import Future
 from typing import Any
 
@@ -140,7 +147,7 @@ class Races:
         self.restart_stale_s = float(restart_stale_s)
         self.world, self.scene, self.decisions = world, scene, decisions
         self._slots, self._bg, self._obs, self._rng = slots, background, observers, rng
-        self._resolve = combiner.resolve
+        self._resolve, self._later = combiner.resolve, combiner.later
         self.counters, self.latencies = counters, latencies
         self.pending = WaitQueue(max_queued)
         for k in ("busy", "preempted", "expired_waiting", "stale_restarts"):
@@ -320,17 +327,37 @@ class Races:
             return
         self.latencies.add("waited", (now - submitted) * 1000.0)
         self.latencies.add("dispatch", (time.perf_counter() - now) * 1000.0)
-        # what the first round's decision predicted, found now that its jobs are out
-        race.decision = self.last_decision = {"race": race.rid, **self.decisions.last}
-        bad = check_request(self.world, req.start, req.goal) if check_after else None
+        predicted = self.decisions.prediction()
+        race.settle = lambda: self._settle(race, predicted, check_after, qc is None)
+        if self._obs:  # the race_start event, and the events after it, need it now
+            self._settled(race)
+        self._answer_unreachable(race)
+
+    def _settled(self, race: Race) -> None:
+        """The race's deferred start (step 1's check, the decision's prediction, the query's
+        contexts), done once, when first needed; it may end the race (a bad query)."""
+        settle, race.settle = race.settle, None
+        if settle is not None:
+            settle()
+
+    def _settle(
+        self,
+        race: Race,
+        predicted: Callable[[], dict[str, Any]],
+        check: bool,
+        find_contexts: bool,
+    ) -> None:
+        req = race.req
+        race.decision = {"race": race.rid, **predicted()}
+        self.last_decision = race.decision
+        bad = check_request(self.world, req.start, req.goal) if check and not race.done else None
         if self._obs:  # the event's data is only built for someone
             self._obs.emit("race_start", **records.started(race))
         if bad is not None:
             self._abort(race, *bad)
             return
-        if qc is None:
+        if find_contexts:
             race.contexts = self.contexts.of(req.start, req.goal, self._known_context).recording
-        self._answer_unreachable(race)
 
     # -- unreachable queries (race/reachability.py) ----------------------------------------
     def _answer_unreachable(self, race: Race) -> None:
@@ -338,6 +365,9 @@ class Races:
         goal; nothing enters the statistics (no arm could have won)."""
         r = self.reach.known(self.scene.version)
         if r is None or race.done or not r.disconnected(race.req.start, race.req.goal):
+            return
+        self._settled(race)
+        if race.done:  # a bad query: it has its status
             return
         self.reach.answers += 1
         race.refused = True  # not recorded: no arm could have won
@@ -484,6 +514,8 @@ class Races:
                 )
         race.jobs.pop(run.job_id, None)
         budget = race.budgets.get(run.job_id)
+        if status != Status.SOLVED:  # a bad query is found before its race goes on
+            self._settled(race)
         if race.done:  # a loser reporting after the reply
             race.outcomes.append(JobOutcome(run.job, duration, records.outcome(result), budget))
             self._record(race)
@@ -563,7 +595,7 @@ class Races:
         )
         self._reply(race.future, reply, race, run, handed_over)
         self._ended(race)
-        self._record(race)
+        self._later(lambda: self._record(race))  # once the reply is out
 
     def _after_failure(self, race: Race, run: JobRun) -> None:
         """Work-conserving: a core whose job ended without a path while the query is open
@@ -660,6 +692,9 @@ class Races:
         """The race replies `status` with no path after the time it ran; its jobs are
         cancelled (each still reports: a loser's time is a censored sample unless the race
         is refused)."""
+        self._settled(race)
+        if race.done:  # a bad query: it has its status
+            return
         race.done = True
         self._cancel_jobs(race)
         elapsed = (time.perf_counter() - race.started) * 1000.0
@@ -679,8 +714,10 @@ class Races:
     # -- 6. censoring ----------------------------------------------------------------------
     def _record(self, race: Race) -> None:
         """Record the race once every job has reported (losers' censored times included)."""
-        if race.jobs or race.refused:
+        self._settled(race)
+        if race.jobs or race.refused or race.recorded:
             return
+        race.recorded = True
         self.decisions.record(race.policy, race.alloc, race.outcomes, race.contexts)
         if self._obs:  # the event's data is only built for someone
             self._obs.emit(

@@ -3,6 +3,7 @@ their fields) and the censoring class of each job's result (policies.base.record
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Any
@@ -32,6 +33,7 @@ class Race:
     tried: list[dict[str, Any]] = field(default_factory=list)
     done: bool = False  # replied
     refused: bool = False  # a bad query, found after dispatch: not recorded
+    recorded: bool = False  # its outcomes are in the statistics
     rounds: int = 0
     refills: int = 0  # jobs sent to a core whose job ended early (work-conserving)
     decision: dict[str, Any] = field(default_factory=dict)  # the first round's, predicted P
@@ -43,6 +45,8 @@ class Race:
     round_started: float = 0.0  # perf_counter: the latest round went out
     restarts: int = 0  # rounds restarted by a scene change (step 9)
     restarted: set[str] = field(default_factory=set)  # their cancelled jobs not yet reported
+    #: its deferred start (race/races.py step 1): None once done
+    settle: Callable[[], None] | None = None
 
 
 def outcome(result: wire.Result) -> JobStatus:

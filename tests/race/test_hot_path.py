@@ -165,3 +165,27 @@ def test_the_combiner_resolves_futures_after_letting_go_of_the_state():
     comb = Combiner(handle, lambda: None)
     comb.submit(("go",))
     assert fut.result(0) == "done" and held_in_callback == [False]
+
+
+def test_the_combiners_later_work_runs_after_the_reply_and_before_the_next_event():
+    """Bookkeeping queued with `later` runs once the event's futures are resolved (a reply
+    never waits for it) and before an event submitted from a future's callback (a caller's
+    next request sees its effect)."""
+    order: list[str] = []
+    fut: Future = Future()
+
+    def handle(ev: tuple) -> None:
+        if ev[0] == "plan":
+            comb.resolve(fut, "reply")
+            comb.later(lambda: order.append("bookkeeping"))
+        else:
+            order.append(ev[0])
+
+    def replied(f: Future) -> None:
+        order.append("replied")
+        comb.submit(("next",))  # e.g. a snapshot asked right after the reply
+
+    fut.add_done_callback(replied)
+    comb = Combiner(handle, lambda: None)
+    comb.submit(("plan",))
+    assert order == ["replied", "bookkeeping", "next"]

@@ -206,9 +206,10 @@ def test_scene_update_reaches_the_workers(planar):
 
 
 def test_a_query_found_bad_after_dispatch_gets_its_status_and_is_not_recorded(planar):
-    """A query that races at once is collision-checked once its jobs are sent: a goal in
-    collision is answered goal_in_collision, its jobs are cancelled, and nothing of it enters
-    the statistics; the supervisor's latency figures count every stage."""
+    """A query that races at once is collision-checked after its jobs are sent (when its first
+    job reports without a path): a goal in collision is answered goal_in_collision, its jobs
+    are cancelled, and nothing of it enters the statistics; the supervisor's latency figures
+    count every stage."""
     world = app.world_for(planar)
     rng = np.random.default_rng(4)
     lo, hi = planar.robot.lower, planar.robot.upper
@@ -225,6 +226,10 @@ def test_a_query_found_bad_after_dispatch_gets_its_status_and_is_not_recorded(pl
     with s:
         rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 20_000)).result(40)
         assert rep.status == Status.SOLVED
+        # the race's bookkeeping runs after its reply, before any later event: a snapshot
+        # asked for next sees this race's decision
+        last = s.snapshot()["counters"]["decisions"]["last"]
+        assert last["race"] == 1 and 0.0 <= last["predicted_p_deadline"] <= 1.0, last
         assert _wait(lambda: s.snapshot()["stats"]["contexts"], 20)
         recorded = s.snapshot()["stats"]
         rep = s.plan(PlanRequest(tuple(planar.start), tuple(bad_goal), 20_000, id="b")).result(20)
