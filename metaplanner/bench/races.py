@@ -145,9 +145,7 @@ def run_policy(
     roadmap_queries = {"before_tuning": [0, 0], "after_tuning": [0, 0]}
 
     def on_event(ev: dict[str, Any]) -> None:
-        if ev.get("event") == "race_end" and ev.get("id") is not None:
-            predicted[ev["id"]] = ev.get("predicted_p_deadline")
-        if ev.get("event") == "job_end" and ev.get("kind") == "roadmap_query":
+        if ev.get("kind") == "roadmap_query":
             connected = ev.get("status") == Status.SOLVED.value
             failed = ev.get("status") == Status.INFEASIBLE.value and ev.get("message") != (
                 ROADMAP_NOT_READY
@@ -158,7 +156,9 @@ def run_policy(
                 row[0] += connected
                 row[1] += 1
 
-    sup.observe(on_event)
+    # job ends only: an observer of race starts or ends would change what is measured (the
+    # supervisor then settles each race before its reply; race/races.py)
+    sup.observe(on_event, events=("job_end",))
     sup.start(wait_ready=180)
     try:
         records = []
@@ -167,6 +167,10 @@ def run_policy(
                 sup.update_scene(step.mutations).result(30)
             req = PlanRequest(tuple(step.start), tuple(step.goal), deadline_ms, id=str(i))
             rep = sup.plan(req).result(deadline_ms / 1000.0 + 30)
+            # the race's decision, settled after its reply and before this snapshot
+            last = sup.snapshot()["counters"]["decisions"]["last"]
+            if last.get("id") == str(i):
+                predicted[str(i)] = last.get("predicted_p_deadline")
             records.append(
                 QueryRecord(
                     policy, i, rep.status.value, rep.time_ms, rep.planner, predicted.get(str(i))

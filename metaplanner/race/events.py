@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -19,20 +19,29 @@ Observer = Callable[[dict[str, Any]], None]
 
 
 class Observers:
-    def __init__(self) -> None:
-        self._fns: list[Observer] = []
+    """Observers, each of every event or of the ones it names: an event nobody watches is not
+    built, and what is watched decides what the supervisor must do at once (race/races.py
+    settles a race right after its jobs are out only for someone watching race starts)."""
 
-    def add(self, fn: Observer) -> None:
-        self._fns.append(fn)
+    def __init__(self) -> None:
+        self._fns: list[tuple[Observer, frozenset[str] | None]] = []
+
+    def add(self, fn: Observer, events: Iterable[str] | None = None) -> None:
+        self._fns.append((fn, None if events is None else frozenset(events)))
 
     def __bool__(self) -> bool:
         return bool(self._fns)
+
+    def wants(self, event: str) -> bool:
+        return any(names is None or event in names for _, names in self._fns)
 
     def emit(self, event: str, **data: Any) -> None:
         if not self._fns:
             return
         ev = {"event": event, "t": time.time(), **data}
-        for fn in self._fns:
+        for fn, names in self._fns:
+            if names is not None and event not in names:
+                continue
             try:
                 fn(ev)
             except Exception:

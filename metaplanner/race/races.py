@@ -329,8 +329,8 @@ class Races:
         self.latencies.add("dispatch", (time.perf_counter() - now) * 1000.0)
         predicted = self.decisions.prediction()
         race.settle = lambda: self._settle(race, predicted, check_after, qc is None)
-        if self._obs:  # the race_start event, and the events after it, need it now
-            self._settled(race)
+        if self._obs.wants("race_start") or self._obs.wants("race_end"):
+            self._settled(race)  # their data needs it now, in the order of the race
         self._answer_unreachable(race)
 
     def _settled(self, race: Race) -> None:
@@ -348,7 +348,7 @@ class Races:
         find_contexts: bool,
     ) -> None:
         req = race.req
-        race.decision = {"race": race.rid, **predicted()}
+        race.decision = {"race": race.rid, "id": req.id, **predicted()}
         self.last_decision = race.decision
         bad = check_request(self.world, req.start, req.goal) if check and not race.done else None
         if self._obs:  # the event's data is only built for someone

@@ -274,12 +274,13 @@ class Supervisor:
     def snapshot_async(self) -> Future:
         return self.call(self._snapshot)
 
-    def observe(self, fn: Observer) -> None:
+    def observe(self, fn: Observer, events: Iterable[str] | None = None) -> None:
         """Call fn with a plain-data event dict for every race start, job end, race end,
-        roadmap report and scene change (with the supervisor's state held, on the thread that
-        brought the event: keep it quick). Observers only watch; what they do never feeds back
-        into planning (the dashboard is one)."""
-        self._observers.add(fn)
+        roadmap report and scene change, or only for the events named (with the supervisor's
+        state held, on the thread that brought the event: keep it quick). Observers only
+        watch; what they do never feeds back into planning (the dashboard is one), but
+        watching race starts or ends costs each race its bookkeeping before its reply."""
+        self._observers.add(fn, events)
 
     def add_worker(self, factory: WorkerFactory, remote: bool = True) -> Future:
         """Add a worker slot served by `factory` (e.g. a remote worker that joined over
