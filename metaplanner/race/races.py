@@ -351,7 +351,7 @@ class Races:
         race.decision = {"race": race.rid, "id": req.id, **predicted()}
         self.last_decision = race.decision
         bad = check_request(self.world, req.start, req.goal) if check and not race.done else None
-        if self._obs:  # the event's data is only built for someone
+        if self._obs.wants("race_start"):  # the event's data is only built for someone
             self._obs.emit("race_start", **records.started(race))
         if bad is not None:
             self._abort(race, *bad)
