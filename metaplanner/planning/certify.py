@@ -241,9 +241,17 @@ class PaddedCertifier:
         )  # pads per self pair, the fewest: None without self pairs
         self.states = 0  # compiled state checks of the last path (its cost)
         self.exact_states = 0  # FCL clearances of the last path (a mesh against a mesh)
+        self._grown: int | None = None
+        self._grown_at = -1  # the core's obstacle generation _grown was found for
 
     def _world_grown(self) -> int | None:
-        """Pads between a robot shape and an obstacle, the fewest (None: no obstacles)."""
+        """Pads between a robot shape and an obstacle, the fewest (None: no obstacles); found
+        again only when the obstacles changed (a pass over every obstacle per path)."""
+        if self._grown_at != self.core.generation:
+            self._grown, self._grown_at = self._find_world_grown(), self.core.generation
+        return self._grown
+
+    def _find_world_grown(self) -> int | None:
         obstacles = self.core.obstacle_kinds()
         if not obstacles:
             return None

@@ -20,7 +20,7 @@ from metaplanner.planning.postprocess import shortcut
 from metaplanner.planning.results import PlanResult, RawSolve, Status
 from metaplanner.planning.world import World
 
-__all__ = ["DENSE_FACTOR", "check_request", "prepare", "solve"]
+__all__ = ["DENSE_FACTOR", "check_request", "path_joins", "prepare", "solve"]
 
 log = logging.getLogger(__name__)
 
@@ -47,11 +47,20 @@ def check_request(world: World, start: Any, goal: Any) -> tuple[Status, str] | N
                 Status.OUT_OF_BOUNDS,
                 f"{name}: joint {robot.joint_names[k]!r} = {arr[k]:.6g} outside [{robot.lower[k]:.6g}, {robot.upper[k]:.6g}]",
             )
-    if not world.is_valid(np.asarray(start, dtype=float)):
+    free = world.validity(np.array([start, goal], dtype=float), stop_at_first=False)
+    if not free[0]:
         return Status.START_IN_COLLISION, "start configuration is in collision"
-    if not world.is_valid(np.asarray(goal, dtype=float)):
+    if not free[1]:
         return Status.GOAL_IN_COLLISION, "goal configuration is in collision"
     return None
+
+
+def path_joins(path: np.ndarray, start: Any, goal: Any) -> bool:
+    """The path starts at start and ends at goal (np.allclose's tolerances; np.allclose
+    itself costs about 50 us a call, a tenth of a trivial solve's fixed cost)."""
+    ends = np.array([path[0], path[-1]], dtype=float)
+    want = np.array([start, goal], dtype=float)
+    return bool(np.all(np.abs(ends - want) <= 1e-8 + 1e-5 * np.abs(want)))
 
 
 def prepare(world: World, spec: ArmSpec, params: dict[str, Any] | None = None) -> Planner:
@@ -149,7 +158,7 @@ def solve(
         tp = time.perf_counter()
         path = np.asarray(raw.path, dtype=float)
         raw_norm = world.metric.normalised(world.metric.path_length(path))
-        endpoints_ok = np.allclose(path[0], start) and np.allclose(path[-1], goal)
+        endpoints_ok = path_joins(path, start, goal)
         candidates = [shortcut(world, path, rng), path] if simplify else [path]
         chosen = next(
             (c for c in candidates if endpoints_ok and certify.path_free(world, c)),

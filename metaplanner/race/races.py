@@ -96,7 +96,7 @@ from metaplanner.constants import (
 from metaplanner.model.scene import Scene
 from metaplanner.planning import certify
 from metaplanner.planning.results import Status
-from metaplanner.planning.solving import check_request
+from metaplanner.planning.solving import check_request, path_joins
 from metaplanner.planning.world import World
 from metaplanner.policies.allocation import make_policy
 from metaplanner.policies.base import AllocationRequest, Job, JobOutcome, PolicyBase
@@ -551,8 +551,7 @@ class Races:
         if (
             len(path)
             and path.shape[1:] == (self.world.robot.dof,)
-            and np.allclose(path[0], race.req.start)
-            and np.allclose(path[-1], race.req.goal)
+            and path_joins(path, race.req.start, race.req.goal)
             and certify.path_free(self.world, path)
         ):
             return True

@@ -12,7 +12,7 @@ from metaplanner.planning.arms import ArmRegistry
 from metaplanner.planning.cancel import CancelToken
 from metaplanner.planning.results import Status
 from metaplanner.planning.rrt import rrt_arm_specs
-from metaplanner.planning.solving import solve
+from metaplanner.planning.solving import path_joins, solve
 from tests.support.collisions import independent_collisions
 from tests.support.scenes import trapped_scene
 
@@ -59,6 +59,15 @@ def test_request_statuses(planar):
         assert len(r.path) == 0 and r.message
     r = solve(w, spec, planar.start, [0.0, 0.0, 0.0], budget_ms=1000)
     assert r.status == Status.INVALID_REQUEST and "2 values" in r.message
+
+
+def test_a_path_joins_its_query_at_np_allclose_tolerances():
+    path = np.array([[0.0, 1.0], [0.5, 0.5], [2.0, -3.0]])
+    assert path_joins(path, [0.0, 1.0], [2.0, -3.0])
+    assert path_joins(path, [1e-9, 1.0 + 5e-6], [2.0 + 1e-5, -3.0])
+    for start, goal in (([1e-4, 1.0], [2.0, -3.0]), ([0.0, 1.0], [2.0, -3.001])):
+        assert not path_joins(path, start, goal)
+        assert not np.allclose(path[0], start) or not np.allclose(path[-1], goal)
 
 
 @pytest.mark.parametrize("arm", ARMS.names())
