@@ -91,12 +91,9 @@ class Decisions:
     def last(self) -> dict[str, Any]:
         """The last decision `decide` returned: {jobs, predicted_p_deadline, ...}: the policy's
         own (adaptive: the expectation it maximised) or, for a policy that does not predict,
-        equation 2 on the point estimates of what it chose, made when first read (after the
-        race's jobs are out: the survival curves cost most of a fixed policy's dispatch)."""
-        if self._unpredicted is not None:
-            policy, req, jobs = self._unpredicted
-            self._unpredicted = None
-            self._last = _info(policy, req, jobs, self.stats)
+        equation 2 on the point estimates of what it chose, made when first read (a race reads
+        it after its reply: the survival curves cost most of a fixed policy's dispatch)."""
+        self._last = self.prediction()()
         return self._last
 
     def prediction(self) -> Callable[[], dict[str, Any]]:
