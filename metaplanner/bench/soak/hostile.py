@@ -69,7 +69,7 @@ class Hostile:
             return self._obstacle()  # as a query only: the writer must see it applied
         doc = self._document(key)
         self._mutate(doc)
-        text = json.dumps(doc, allow_nan=True)
+        text = _dumps(doc)
         if r.random() < 0.15:  # NaN / Infinity literals where a number was
             text = text.replace("1e+308", r.choice(["NaN", "Infinity", "-Infinity", "1e999"]))
         return Message(key, query, text.encode())
@@ -177,3 +177,17 @@ class Hostile:
                 b"[]",
             ]
         )
+
+
+def _dumps(obj: Any) -> str:
+    """json.dumps(obj, allow_nan=True), with a long list of one repeated value encoded once:
+    the C encoder takes about 40 us per 1.8e308, so a 10,000-long list of them held the
+    soak's GIL for up to half a second and stalled its own plan clients (their replies then
+    counted late)."""
+    if isinstance(obj, dict):
+        return "{" + ", ".join(f"{json.dumps(str(k))}: {_dumps(v)}" for k, v in obj.items()) + "}"
+    if isinstance(obj, list) and len(obj) > 16 and all(x is obj[0] for x in obj):
+        return "[" + ", ".join([_dumps(obj[0])] * len(obj)) + "]"
+    if isinstance(obj, list):
+        return "[" + ", ".join(_dumps(x) for x in obj) + "]"
+    return json.dumps(obj, allow_nan=True)
