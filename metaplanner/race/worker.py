@@ -18,6 +18,7 @@ the listener gets the GIL within a fraction of a millisecond (WORKER_SWITCH_INTE
 from __future__ import annotations
 
 import contextlib
+import gc
 import logging
 import os
 import sys
@@ -180,10 +181,19 @@ class _Loop:
                 os.close(fd)
 
 
-def serve(channel: Channel, init: Init, environment: EnvironmentFactory, nice: int = 0) -> None:
+def serve(
+    channel: Channel,
+    init: Init,
+    environment: EnvironmentFactory,
+    nice: int = 0,
+    *,
+    own_process: bool = False,
+) -> None:
     """The worker loop on any channel. Returns when the channel closes or on shutdown. nice:
     added to the process's niceness once it is ready (below the supervisor, which must answer
-    on time; not while starting, so a respawn is not slowed by the workers it replaces)."""
+    on time; not while starting, so a respawn is not slowed by the workers it replaces).
+    own_process: the process is this worker's alone, so its startup heap is frozen once
+    ready (freeze_startup_heap)."""
     sys.setswitchinterval(WORKER_SWITCH_INTERVAL_S)
     loop = _Loop(channel, init.worker)
     try:
@@ -195,6 +205,8 @@ def serve(channel: Channel, init: Init, environment: EnvironmentFactory, nice: i
     if nice:
         with contextlib.suppress(OSError):
             os.nice(nice)
+    if own_process:
+        freeze_startup_heap()
     listener = threading.Thread(target=loop.listen, args=(state,), name="worker-listener")
     listener.daemon = True
     listener.start()
@@ -269,6 +281,16 @@ def _cancelled(job: Job, scene_version: int, why: str) -> Result:
     )
 
 
+def freeze_startup_heap() -> None:
+    """Keep what a process built while starting out of every later garbage collection: the
+    imports (OMPL, numba, FCL) and the scene leave ~150,000 tracked objects, and a full
+    collection over them took 120-550 ms with the GIL held on a loaded 2-core machine (the
+    daemon's replies then came late). Only for a process metaplanner owns (serve, a worker
+    process): cyclic garbage among frozen objects is never collected."""
+    gc.collect()
+    gc.freeze()
+
+
 def process_main(
     conn: Any, init_bytes: bytes, environment: EnvironmentFactory, nice: int = WORKER_NICE
 ) -> None:
@@ -283,7 +305,7 @@ def process_main(
         init = unpack_to_worker(init_bytes)
         if not isinstance(init, Init):
             raise ProtocolError(f"the first message must be init, got {type(init).__name__}")
-        serve(conn, init, environment, nice=nice)
+        serve(conn, init, environment, nice=nice, own_process=True)
     finally:
         with contextlib.suppress(OSError):
             conn.close()

@@ -301,7 +301,10 @@ def payload_bytes(payload: bytes | bytearray | memoryview | str | None) -> bytes
     return bytes(payload)
 
 
-_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+#: A payload that failed validation is parsed again by Python's json (which accepts NaN
+#: literals) to name a non-finite field or read its id only up to this size [bytes]: that
+#: parser holds the GIL, about 1 ms per 10 kB of huge numbers, in a transport callback.
+REPARSE_BYTES = 64 * 1024
 _OPEN = np.zeros(256, dtype=np.int8)
 _OPEN[[ord("["), ord("{")]] = 1
 _OPEN[[ord("]"), ord("}")]] = -1
@@ -309,13 +312,32 @@ _OPEN[[ord("]"), ord("}")]] = -1
 
 def json_depth(data: bytes) -> int:
     """Deepest nesting of arrays and objects in a JSON text, from its bytes alone (brackets
-    inside strings do not count; for text that is not JSON, an upper bound of sorts). Runs in
-    C (a regex and numpy), so a 1 MiB payload costs milliseconds, and never recurses."""
-    if data.count(b"[") + data.count(b"{") <= 1:
-        return data.count(b"[") + data.count(b"{")
-    text = _JSON_STRING.sub(b'""', data) if b'"' in data else data
-    steps = _OPEN[np.frombuffer(text, dtype=np.uint8)]
-    return int(np.cumsum(steps, dtype=np.int64).max(initial=0))
+    inside strings do not count; for text that is not JSON, an upper bound of sorts). In
+    numpy only: it runs in a transport callback, where a regex over a 120 kB hostile payload
+    held the GIL for 20 ms; this takes about 1 ms, and never recurses."""
+    opens = data.count(b"[") + data.count(b"{")
+    if opens <= 1:
+        return opens
+    b = np.frombuffer(data, dtype=np.uint8)
+    steps = _OPEN[b]
+    if b'"' in data:
+        steps[_in_strings(b, b"\\" in data)] = 0
+    return int(np.cumsum(steps, dtype=np.int32).max(initial=0))
+
+
+def _in_strings(b: np.ndarray, backslashes: bool) -> np.ndarray:
+    """Where the bytes of a JSON text are inside a string: a quote toggles unless an odd run
+    of backslashes precedes it."""
+    quotes = np.flatnonzero(b == ord('"'))
+    if backslashes:
+        plain = np.where(b != ord("\\"), np.arange(b.size, dtype=np.int32), -1)
+        last_plain = np.maximum.accumulate(plain)
+        before = np.maximum(quotes - 1, 0)
+        run = np.where(quotes > 0, before - last_plain[before], 0)
+        quotes = quotes[run % 2 == 0]
+    toggles = np.zeros(b.size, dtype=np.int8)
+    toggles[quotes] = 1
+    return (np.cumsum(toggles, dtype=np.int32) & 1).astype(bool)
 
 
 def _check_size_and_depth(data: bytes) -> None:
@@ -349,7 +371,10 @@ def decode(payload: bytes | None, tp: type[T], *, allow_empty: bool = False) -> 
 
 
 def _not_json(data: bytes, e: Exception) -> str:
-    """Say where a NaN / Infinity is, when that is what made the payload invalid JSON."""
+    """Say where a NaN / Infinity is, when that is what made the payload invalid JSON (only
+    in a payload of up to REPARSE_BYTES: Python's parser holds the GIL)."""
+    if len(data) > REPARSE_BYTES:
+        return f"payload: not valid JSON ({e})"
     try:
         obj = json.loads(data)
     except (ValueError, UnicodeDecodeError, RecursionError):
@@ -360,16 +385,31 @@ def _not_json(data: bytes, e: Exception) -> str:
     return f"payload: not valid JSON ({e})"
 
 
+class _RequestId(msgspec.Struct):
+    id: Any = None
+
+
 def request_id(payload: bytes | None) -> str:
-    """The "id" of a request that failed validation, if one can be read (for the reply)."""
+    """The "id" of a request that failed validation, if one can be read (for the reply):
+    msgspec reads it and skips the rest; only a payload that is not strict JSON (a NaN
+    literal) and at most REPARSE_BYTES long is parsed again by Python's json."""
     data = payload_bytes(payload)
     try:
         _check_size_and_depth(data)
-        obj = json.loads(data) if data else None
-    except (Invalid, ValueError, UnicodeDecodeError, RecursionError):
+        rid = msgspec.json.decode(data, type=_RequestId).id if data else None
+    except msgspec.DecodeError:
+        rid = _lenient_id(data) if len(data) <= REPARSE_BYTES else None
+    except (Invalid, msgspec.ValidationError):
         return ""
-    rid = obj.get("id") if isinstance(obj, dict) else None
     return rid if isinstance(rid, str) and len(rid) <= MAX_ID_CHARS else ""
+
+
+def _lenient_id(data: bytes) -> Any:
+    try:
+        obj = json.loads(data)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return None
+    return obj.get("id") if isinstance(obj, dict) else None
 
 
 # -- checks that need the robot --------------------------------------------------------------

@@ -199,6 +199,42 @@ def test_schema_bounds_meshes_and_poses():
     assert m.json_depth(b'{"a": "[[[[[[[[", "b": [[1], {"c": [2]}]}') == 4
 
 
+_TRICKY_TEXT = st.text(alphabet='[]{}"\\ a\u00e9', max_size=8)
+_NESTED = st.recursive(
+    st.none() | st.integers() | _TRICKY_TEXT,
+    lambda kids: st.lists(kids, max_size=3) | st.dictionaries(_TRICKY_TEXT, kids, max_size=3),
+    max_leaves=30,
+)
+
+
+def _depth(obj: object) -> int:
+    if isinstance(obj, dict):
+        return 1 + max((_depth(v) for v in obj.values()), default=0)
+    if isinstance(obj, list):
+        return 1 + max((_depth(v) for v in obj), default=0)
+    return 0
+
+
+@settings(max_examples=400, deadline=None)
+@given(doc=_NESTED, ascii_only=st.booleans())
+def test_json_depth_is_the_parsed_depth_whatever_the_strings_hold(doc, ascii_only):
+    """Brackets, quotes and backslashes inside strings (escaped runs of any length) never
+    count; json_depth agrees with the depth of the parsed document."""
+    text = json.dumps(doc, ensure_ascii=ascii_only).encode()
+    if text.count(b"[") + text.count(b"{") > 1:  # (one bracket or none: counted, an upper bound)
+        assert m.json_depth(text) == _depth(doc)
+
+
+def test_a_failed_requests_id_is_read_without_parsing_the_rest_in_python():
+    huge = b"[" + b"1.7976931348623157e+308," * 20_000 + b"1]"
+    assert len(huge) > m.REPARSE_BYTES
+    assert m.request_id(b'{"x": ' + huge + b', "id": "big"}') == "big"  # strict JSON: msgspec
+    assert m.request_id(b'{"id": "nan", "x": [NaN]}') == "nan"  # lenient, small
+    assert m.request_id(b'{"id": "nan", "x": [NaN, ' + huge + b"]}") == ""  # lenient, too big
+    for bad in (b'[{"id": "a"}]', b'{"id": 3}', b'{"id": "a", ', b"", _deep(40)):
+        assert m.request_id(bad) == ""
+
+
 # -- property: every hostile payload gets exactly one structured reply -------------------------
 _NUM = st.one_of(
     st.floats(allow_nan=False, allow_infinity=False),
