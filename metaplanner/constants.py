@@ -38,6 +38,11 @@ MAX_UPDATE_MUTATIONS = 2 * MAX_SCENE_OBSTACLES
 #: before decoding (finding 3: 1,000 levels made Python's json raise RecursionError and the
 #: plan key lose its reply). The deepest valid message (a mesh in a list of upserts) has 5.
 MAX_JSON_DEPTH = 32
+#: Numbers written with a decimal exponent of +100 or more accepted in one payload, counted on
+#: the raw bytes before decoding: msgspec parses each from 1e289 up in about 30 us with the GIL
+#: held (its slow path), so 10,000 of them in a 250 kB payload stalled every client for 0.3 s.
+#: No field of the API takes such a number; a few still get their field-named error.
+MAX_HUGE_NUMBERS = 16
 
 # -- planning: collision checks and motions ----------------------------------------------------
 #: Certified path check (planning/certify.py): every robot point stays at least this far from

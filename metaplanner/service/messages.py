@@ -340,7 +340,9 @@ def _in_strings(b: np.ndarray, backslashes: bool) -> np.ndarray:
     return (np.cumsum(toggles, dtype=np.int32) & 1).astype(bool)
 
 
-def _check_size_and_depth(data: bytes) -> None:
+def _check_bytes(data: bytes) -> None:
+    """What is refused before any parser sees the bytes: the size, the nesting depth, and a
+    payload of many huge numbers (each costs the parser's slow path)."""
     if len(data) > MAX_PAYLOAD_BYTES:
         raise Invalid(
             f"payload: {len(data)} bytes exceeds the limit of {MAX_PAYLOAD_BYTES} bytes (1 MiB)"
@@ -350,13 +352,38 @@ def _check_size_and_depth(data: bytes) -> None:
         raise Invalid(
             f"payload: nested deeper than {C.MAX_JSON_DEPTH} levels of arrays and objects"
         )
+    if data.count(b"e") + data.count(b"E") > C.MAX_HUGE_NUMBERS:
+        huge = huge_numbers(data)
+        if huge > C.MAX_HUGE_NUMBERS:
+            raise Invalid(
+                f"payload: {huge} numbers of magnitude 1e100 or more (at most "
+                f"{C.MAX_HUGE_NUMBERS}; no field of the API takes one)"
+            )
+
+
+def huge_numbers(data: bytes) -> int:
+    """How many numbers outside strings are written with a decimal exponent of +100 or more
+    (a digit or point, e or E, an optional +, then three digits not led by 0, or four)."""
+    b = np.frombuffer(data, dtype=np.uint8)
+    n = b.size
+    e = np.flatnonzero((b | 0x20) == ord("e"))
+    e = e[(e > 0) & (e < n - 4)]
+    before = b[e - 1]
+    e = e[(before - ord("0") <= 9) | (before == ord("."))]
+    j = e + 1 + (b[e + 1] == ord("+"))
+    digit = [b[np.minimum(j + k, n - 1)] - ord("0") <= 9 for k in range(4)]
+    three = digit[0] & digit[1] & digit[2]
+    e = e[three & ((b[j] != ord("0")) | digit[3])]
+    if e.size and b'"' in data:
+        e = e[~_in_strings(b, b"\\" in data)[e]]
+    return int(e.size)
 
 
 def decode(payload: bytes | None, tp: type[T], *, allow_empty: bool = False) -> T:
     """Parse and validate one payload as `tp`; raises Invalid naming the field. Size and
     nesting depth are checked before any parser sees the bytes."""
     data = payload_bytes(payload)
-    _check_size_and_depth(data)
+    _check_bytes(data)
     if not data.strip():
         if allow_empty:
             data = b"{}"
@@ -395,7 +422,7 @@ def request_id(payload: bytes | None) -> str:
     literal) and at most REPARSE_BYTES long is parsed again by Python's json."""
     data = payload_bytes(payload)
     try:
-        _check_size_and_depth(data)
+        _check_bytes(data)
         rid = msgspec.json.decode(data, type=_RequestId).id if data else None
     except msgspec.DecodeError:
         rid = _lenient_id(data) if len(data) <= REPARSE_BYTES else None

@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from metaplanner import app
 from metaplanner import constants as C
 from metaplanner.client import PlannerClient
 from metaplanner.model import schema
@@ -226,13 +227,29 @@ def test_json_depth_is_the_parsed_depth_whatever_the_strings_hold(doc, ascii_onl
 
 
 def test_a_failed_requests_id_is_read_without_parsing_the_rest_in_python():
-    huge = b"[" + b"1.7976931348623157e+308," * 20_000 + b"1]"
+    huge = b"[" + b"0.12345678901234567," * 4_000 + b"1]"
     assert len(huge) > m.REPARSE_BYTES
     assert m.request_id(b'{"x": ' + huge + b', "id": "big"}') == "big"  # strict JSON: msgspec
     assert m.request_id(b'{"id": "nan", "x": [NaN]}') == "nan"  # lenient, small
     assert m.request_id(b'{"id": "nan", "x": [NaN, ' + huge + b"]}") == ""  # lenient, too big
     for bad in (b'[{"id": "a"}]', b'{"id": 3}', b'{"id": "a", ', b"", _deep(40)):
         assert m.request_id(bad) == ""
+
+
+def test_a_payload_of_many_huge_numbers_is_refused_before_the_parser_sees_it():
+    """msgspec parses a number from 1e289 up on a slow path (~30 us each, GIL held): 10,000
+    of them cost 0.3 s of every client's time. A few keep their field-named error."""
+    many = json.dumps({"start": [1e308] * 10_000, "goal": [0.0, 0.0]}).encode()
+    with pytest.raises(m.Invalid, match="10000 numbers of magnitude 1e100 or more"):
+        m.decode(many, m.PlanRequestMsg)
+    # (an exponent of four digits counts whatever its value: no writer pads one)
+    assert m.huge_numbers(b"[1e+308, 1E100, 1e99, 1e-300, 0.5e0100, 2e0099, 1.e300]") == 5
+    assert m.huge_numbers(b'{"id": "a1e234f", "b": "x\\"1e300"}') == 0  # inside strings
+    few = json.dumps({"start": [1e308, 0.0], "goal": [0.0, 0.0]}).encode()
+    msg = m.decode(few, m.PlanRequestMsg)  # decoded: the robot's bounds name the field
+    robot = app.scenario("planar-2link-spheres").robot
+    with pytest.raises(m.Invalid, match=re.escape("start[0]")):
+        m.check_query(robot, msg.start, msg.goal)
 
 
 # -- property: every hostile payload gets exactly one structured reply -------------------------
