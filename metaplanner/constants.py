@@ -244,6 +244,11 @@ PLAN_REPLY_GRACE_S = 0.05
 #: How long closing waits for a worker process to end after "shutdown" before it is
 #: terminated, then killed [s].
 WORKER_CLOSE_TIMEOUT_S = 3.0
+#: What the supervisor may have queued for a worker that does not read its pipe (stopped, or
+#: stuck in a long native call) [bytes]: beyond it the worker is killed and respawned. The
+#: supervisor never blocks on a worker's pipe (a SIGSTOPped worker held it 2.5 s while a mesh
+#: upsert waited for the pipe to drain, and every client's reply with it).
+WORKER_BACKLOG_MAX_BYTES = 64 << 20
 #: Limits of the worker wire (race/wire.py), so that no number from a remote peer reaches numpy,
 #: FCL or a deadline unchecked: joint values and positions (rad or m) far beyond any robot, a
 #: robot's joint count, a path's states, a job's budget (a day), strings.

@@ -1,17 +1,23 @@
 """Local worker processes (spawn) and their pipes. Each handle has a reader thread that decodes
 every frame (race/wire.py) and turns it, and the pipe's end, into a callback: a worker that
-dies is noticed at once (its end of the pipe closes) and reported with its exit code."""
+dies is noticed at once (its end of the pipe closes) and reported with its exit code. A send
+never blocks the supervisor: it writes what the pipe takes at once, and a worker that is not
+reading (stopped, or in a long native call) gets the rest from a writer thread, in order."""
 
 from __future__ import annotations
 
 import contextlib
 import logging
 import multiprocessing as mp
+import os
+import socket
+import struct
 import threading
 import time
+from collections import deque
 from functools import partial
 
-from metaplanner.constants import WORKER_CLOSE_TIMEOUT_S, WORKER_NICE
+from metaplanner.constants import WORKER_BACKLOG_MAX_BYTES, WORKER_CLOSE_TIMEOUT_S, WORKER_NICE
 from metaplanner.race import wire
 from metaplanner.race.environment import EnvironmentFactory
 from metaplanner.race.slots import OnDeath, OnMessage, WorkerFactory
@@ -47,7 +53,15 @@ class LocalWorker:
         )
         self.process.start()
         child.close()
+        # the pipe is a socket pair: a second handle on it sends with MSG_DONTWAIT per call,
+        # while the reader thread's reads on the first stay blocking
+        self._sock = socket.socket(fileno=os.dup(self._conn.fileno()))
         self._send_lock = threading.Lock()
+        self._drained = threading.Condition(self._send_lock)
+        self._backlog: deque[memoryview] = deque()  # frames (or their rest) not yet written
+        self._backlog_bytes = 0
+        self._writer: threading.Thread | None = None
+        self._broken = False
         self._closing = False
         self._on_message, self._on_death = on_message, on_death
         self._reader = threading.Thread(
@@ -79,13 +93,66 @@ class LocalWorker:
             )
 
     def send(self, msg: wire.ToWorker) -> bool:
+        """Queue one frame for the worker, in order, without waiting for its pipe; False if
+        the pipe is gone. The framing is multiprocessing's (a 4-byte big-endian length), so
+        the worker reads it with recv_bytes."""
         data = wire.pack(msg)
-        try:
+        frame = memoryview(struct.pack("!i", len(data)) + data)
+        with self._send_lock:
+            if self._broken:
+                return False
+            if not self._backlog:
+                try:
+                    frame = frame[self._sock.send(frame, socket.MSG_DONTWAIT) :]
+                except BlockingIOError:
+                    pass
+                except OSError:
+                    self._broken = True
+                    return False
+                if not frame:
+                    return True
+            if self._backlog_bytes + len(frame) > WORKER_BACKLOG_MAX_BYTES:
+                log.error(
+                    "worker %d has not read %d bytes of its pipe: killing it (a respawn follows)",
+                    self.slot,
+                    self._backlog_bytes,
+                )
+                self._broken = True
+                self.process.kill()
+                return False
+            self._backlog.append(frame)
+            self._backlog_bytes += len(frame)
+            if self._writer is None:
+                self._writer = threading.Thread(
+                    target=self._write, name=f"worker-{self.slot}-writer", daemon=True
+                )
+                self._writer.start()
+            self._drained.notify()
+        return True
+
+    def _write(self) -> None:
+        """The backlog, written with blocking sends outside the lock; a frame leaves the
+        backlog only once written, so a send that finds it non-empty queues behind it."""
+        while True:
             with self._send_lock:
-                self._conn.send_bytes(data)
-            return True
-        except (OSError, ValueError):
-            return False
+                while not self._backlog and not self._broken:
+                    self._drained.wait()
+                if self._broken:
+                    return
+                frame = self._backlog[0]
+            try:
+                n = self._sock.send(frame)
+            except OSError:
+                with self._send_lock:
+                    self._broken = True
+                    self._backlog.clear()
+                return
+            with self._send_lock:
+                self._backlog_bytes -= n
+                if n == len(frame):
+                    self._backlog.popleft()
+                else:
+                    self._backlog[0] = frame[n:]
 
     def kill(self) -> None:
         """SIGKILL, for tests of the respawn path."""
@@ -101,8 +168,12 @@ class LocalWorker:
         if self.process.is_alive():
             self.process.kill()
             self.process.join(1.0)
-        with contextlib.suppress(OSError):
-            self._conn.close()
+        with self._send_lock:
+            self._broken = True
+            self._drained.notify_all()
+        for handle in (self._sock, self._conn):
+            with contextlib.suppress(OSError):
+                handle.close()
         deadline = time.monotonic() + 1.0
         while self._reader.is_alive() and time.monotonic() < deadline:
             self._reader.join(0.05)

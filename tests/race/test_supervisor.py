@@ -4,12 +4,15 @@ killed mid-race, scene updates, deadlines."""
 from __future__ import annotations
 
 import dataclasses
+import os
+import signal
 import time
 
 import numpy as np
 import pytest
 
 from metaplanner import app
+from metaplanner.model.geometry import Pose, Shape
 from metaplanner.model.scene import Mutation, MutationOp
 from metaplanner.planning.results import Status
 from metaplanner.race import wire
@@ -301,3 +304,53 @@ def test_a_remote_workers_path_is_always_rechecked_and_a_colliding_one_rejected(
         assert {t["worker"] for t in rep.tried} == {0, 1} and rep.planner == "RRT-cla"
         rejected = [e for e in events if e["event"] == "path_rejected"]
         assert len(rejected) == 1 and s.snapshot()["counters"]["rejected_paths"] == 1
+
+
+def _far_mesh(k: int, triangles: int = 8_000) -> Mutation:
+    """A mesh upsert of ~0.2 MB on the wire, far from the robot (it changes no path)."""
+    rng = np.random.default_rng(k)
+    vertices = rng.uniform(-0.05, 0.05, (triangles, 3)) + np.array([40.0 + k, 40.0, 0.0])
+    faces = rng.integers(0, triangles, (triangles, 3))
+    shape = Shape("mesh", vertices=vertices, faces=faces)
+    return Mutation(MutationOp.UPSERT, f"far{k}", shape, Pose())
+
+
+def test_a_stopped_worker_never_holds_the_supervisor_and_catches_up_in_order(planar):
+    """A worker that does not read its pipe (SIGSTOP) while megabytes of scene updates are
+    sent to it: every update is acknowledged and plans are answered by the other worker
+    meanwhile; once continued, the stopped worker has every update, in order."""
+    s = app.supervisor(
+        SupervisorConfig(
+            "planar-2link-spheres",
+            workers=2,
+            policy="fixed:RRT-cla,RRT-cla",
+            roadmap_arm=None,
+            seed=4,
+            reachability=False,  # the trapped race must run to its deadline
+        )
+    )
+    with s:
+        stopped = s.worker_pids()[0]
+        os.kill(stopped, signal.SIGSTOP)
+        try:
+            for k in range(6):  # over a MB: far beyond what a socket pair buffers
+                s.update_scene([_far_mesh(k)]).result(30)
+            rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 5000)).result(30)
+            assert rep.status == Status.SOLVED  # by the worker that reads
+            extra = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
+            v = s.update_scene(
+                [Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in extra]
+            ).result(30)
+        finally:
+            os.kill(stopped, signal.SIGCONT)
+        v = s.update_scene([Mutation(MutationOp.REMOVE, o.id) for o in extra]).result(30)
+        s.kill_worker(1)  # the next race runs on the worker that was stopped alone
+        assert _wait(lambda: not s.snapshot()["workers"][1]["ready"], 10)
+        rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 5000, id="t")).result(30)
+        # solved on the current scene by the worker that was stopped: it read every frame
+        assert rep.status == Status.SOLVED and rep.scene_version == v, rep
+        assert [t["worker"] for t in rep.tried if t.get("status") == "solved"] == [0], rep.tried
+        assert s.worker_pids()[0] == stopped
+        scene = planar.scene()
+        scene.apply([_far_mesh(k) for k in range(6)])
+        assert independent_collisions(planar.robot, scene, np.array(rep.path)) == []
