@@ -285,9 +285,10 @@ def freeze_startup_heap() -> None:
     """Keep what a process built while starting out of every later garbage collection: the
     imports (OMPL, numba, FCL) and the scene leave ~150,000 tracked objects, and a full
     collection over them took 120-550 ms with the GIL held on a loaded 2-core machine (the
-    daemon's replies then came late). Only for a process metaplanner owns (serve, a worker
-    process): cyclic garbage among frozen objects is never collected."""
-    gc.collect()
+    daemon's replies then came late). No collection first: freezing is a list splice, while
+    a collection here held the GIL 240 ms just as the first clients' queries arrived. Only
+    for a process metaplanner owns (serve, a worker process): cyclic garbage among frozen
+    objects is never collected."""
     gc.freeze()
 
 
