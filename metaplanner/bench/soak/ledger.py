@@ -12,6 +12,8 @@ from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from metaplanner.adapters.zenoh.client import PlannerClient
 from metaplanner.adapters.zenoh.server import DaemonNotSeen
 
@@ -63,7 +65,9 @@ class Ledger:
     #: (phase, round trip [ms], deadline [ms], solved) of every plan of the load clients
     plans: list[tuple[str, float, float, bool]] = field(default_factory=list)
     #: (epoch, scene_version, path, source) of every solved reply and published path
-    paths: list[tuple[int, int, list[list[float]], str]] = field(default_factory=list)
+    #: (the paths as arrays: nested lists were ~20 tracked objects a path, and the soak's own
+    #: garbage collections over 10,000 paths held its clients' GIL for 100 ms and more)
+    paths: list[tuple[int, int, np.ndarray | list, str]] = field(default_factory=list)
     lock: threading.Lock = field(default_factory=threading.Lock)
     started: float = field(default_factory=time.monotonic)
 
@@ -73,8 +77,12 @@ class Ledger:
                 setattr(self, k, getattr(self, k) + v)
 
     def path(self, epoch: int, version: int, path: list[list[float]], source: str) -> None:
+        try:
+            states: np.ndarray | list = np.asarray(path, dtype=float)
+        except (TypeError, ValueError):  # (ragged: kept as it came, for the check to judge)
+            states = path
         with self.lock:
-            self.paths.append((epoch, version, path, source))
+            self.paths.append((epoch, version, states, source))
 
 
 def ask(

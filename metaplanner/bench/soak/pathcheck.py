@@ -88,7 +88,7 @@ class PathChecker:
         self._obstacles: dict[tuple[int, ...], tuple[list, np.ndarray, np.ndarray] | None] = {}
         self.colliding: list[dict] = []
 
-    def check(self, path: list[list[float]], obstacles: tuple[Obstacle, ...] | None) -> None:
+    def check(self, path: np.ndarray | list, obstacles: tuple[Obstacle, ...] | None) -> None:
         if obstacles is None:
             self.counts.unknown_version += 1
             return
