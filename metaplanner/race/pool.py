@@ -107,7 +107,7 @@ class LocalWorker:
                 except BlockingIOError:
                     pass
                 except OSError:
-                    self._broken = True
+                    self._break()
                     return False
                 if not frame:
                     return True
@@ -117,7 +117,7 @@ class LocalWorker:
                     self.slot,
                     self._backlog_bytes,
                 )
-                self._broken = True
+                self._break()
                 self.process.kill()
                 return False
             self._backlog.append(frame)
@@ -144,8 +144,7 @@ class LocalWorker:
                 n = self._sock.send(frame)
             except OSError:
                 with self._send_lock:
-                    self._broken = True
-                    self._backlog.clear()
+                    self._break()
                 return
             with self._send_lock:
                 self._backlog_bytes -= n
@@ -153,6 +152,13 @@ class LocalWorker:
                     self._backlog.popleft()
                 else:
                     self._backlog[0] = frame[n:]
+
+    def _break(self) -> None:
+        """No more sends (under the send lock): the backlog is dropped, the writer ends."""
+        self._broken = True
+        self._backlog.clear()
+        self._backlog_bytes = 0
+        self._drained.notify_all()
 
     def kill(self) -> None:
         """SIGKILL, for tests of the respawn path."""
@@ -169,8 +175,7 @@ class LocalWorker:
             self.process.kill()
             self.process.join(1.0)
         with self._send_lock:
-            self._broken = True
-            self._drained.notify_all()
+            self._break()
         for handle in (self._sock, self._conn):
             with contextlib.suppress(OSError):
                 handle.close()

@@ -314,7 +314,7 @@ def json_depth(data: bytes) -> int:
     """Deepest nesting of arrays and objects in a JSON text, from its bytes alone (brackets
     inside strings do not count; for text that is not JSON, an upper bound of sorts). In
     numpy only: it runs in a transport callback, where a regex over a 120 kB hostile payload
-    held the GIL for 20 ms; this takes about 1 ms, and never recurses."""
+    held the GIL for 20 ms; this takes a few ms, mostly outside the GIL, and never recurses."""
     opens = data.count(b"[") + data.count(b"{")
     if opens <= 1:
         return opens
@@ -398,18 +398,22 @@ def decode(payload: bytes | None, tp: type[T], *, allow_empty: bool = False) -> 
 
 
 def _not_json(data: bytes, e: Exception) -> str:
-    """Say where a NaN / Infinity is, when that is what made the payload invalid JSON (only
-    in a payload of up to REPARSE_BYTES: Python's parser holds the GIL)."""
-    if len(data) > REPARSE_BYTES:
-        return f"payload: not valid JSON ({e})"
-    try:
-        obj = json.loads(data)
-    except (ValueError, UnicodeDecodeError, RecursionError):
-        return f"payload: not valid JSON ({e})"
-    where = _non_finite_path(obj)
+    """Say where a NaN / Infinity is, when that is what made the payload invalid JSON."""
+    where = _non_finite_path(_lenient(data))
     if where:
         return f"{where}: must be finite (NaN and Infinity are not JSON numbers)"
     return f"payload: not valid JSON ({e})"
+
+
+def _lenient(data: bytes) -> Any:
+    """The payload through Python's json, which accepts NaN literals, for an error message or
+    an id: None when it does not parse or is over REPARSE_BYTES (that parser holds the GIL)."""
+    if len(data) > REPARSE_BYTES:
+        return None
+    try:
+        return json.loads(data)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return None
 
 
 class _RequestId(msgspec.Struct):
@@ -425,18 +429,11 @@ def request_id(payload: bytes | None) -> str:
         _check_bytes(data)
         rid = msgspec.json.decode(data, type=_RequestId).id if data else None
     except msgspec.DecodeError:
-        rid = _lenient_id(data) if len(data) <= REPARSE_BYTES else None
+        obj = _lenient(data)
+        rid = obj.get("id") if isinstance(obj, dict) else None
     except (Invalid, msgspec.ValidationError):
         return ""
     return rid if isinstance(rid, str) and len(rid) <= MAX_ID_CHARS else ""
-
-
-def _lenient_id(data: bytes) -> Any:
-    try:
-        obj = json.loads(data)
-    except (ValueError, UnicodeDecodeError, RecursionError):
-        return None
-    return obj.get("id") if isinstance(obj, dict) else None
 
 
 # -- checks that need the robot --------------------------------------------------------------
