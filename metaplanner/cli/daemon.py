@@ -183,7 +183,7 @@ def _arms(text: str | None) -> tuple[str, ...] | None:
 
 def cmd_serve(args: argparse.Namespace) -> int:
     from metaplanner import app
-    from metaplanner.race.worker import freeze_startup_heap
+    from metaplanner.race.worker import startup_heap_frozen
 
     if (args.robot is None) != (args.scene is None):
         raise MetaplannerError("--robot and --scene go together")
@@ -218,11 +218,11 @@ def cmd_serve(args: argparse.Namespace) -> int:
             f"metaplanner: listening on {where}, namespace {config.namespace!r}; liveliness token {d.alive_key}",
             flush=True,
         )
-        freeze_startup_heap()  # this process is the daemon's alone
         print("metaplanner: ready (Ctrl-C or SIGTERM to stop)", flush=True)
         try:
-            while not stop.wait(0.5):
-                pass
+            with startup_heap_frozen():  # this process is the daemon's alone
+                while not stop.wait(0.5):
+                    pass
         finally:
             print("metaplanner: shutting down", flush=True)
     print("metaplanner: stopped", flush=True)

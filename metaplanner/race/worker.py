@@ -26,6 +26,7 @@ import threading
 import time
 import traceback
 from collections import deque
+from collections.abc import Iterator
 from multiprocessing.connection import wait
 from typing import Any, Protocol
 
@@ -193,7 +194,7 @@ def serve(
     added to the process's niceness once it is ready (below the supervisor, which must answer
     on time; not while starting, so a respawn is not slowed by the workers it replaces).
     own_process: the process is this worker's alone, so its startup heap is frozen once
-    ready (freeze_startup_heap)."""
+    ready (startup_heap_frozen)."""
     sys.setswitchinterval(WORKER_SWITCH_INTERVAL_S)
     loop = _Loop(channel, init.worker)
     try:
@@ -205,14 +206,13 @@ def serve(
     if nice:
         with contextlib.suppress(OSError):
             os.nice(nice)
-    if own_process:
-        freeze_startup_heap()
     listener = threading.Thread(target=loop.listen, args=(state,), name="worker-listener")
     listener.daemon = True
     listener.start()
     loop.send(Ready(worker=state.index, pid=os.getpid(), scene_version=state.scene.version))
     try:
-        _main(loop, state)
+        with startup_heap_frozen(own_process):
+            _main(loop, state)
     finally:
         loop.close()
 
@@ -281,15 +281,25 @@ def _cancelled(job: Job, scene_version: int, why: str) -> Result:
     )
 
 
-def freeze_startup_heap() -> None:
+@contextlib.contextmanager
+def startup_heap_frozen(own_process: bool = True) -> Iterator[None]:
     """Keep what a process built while starting out of every later garbage collection: the
     imports (OMPL, numba, FCL) and the scene leave ~150,000 tracked objects, and a full
     collection over them took 120-550 ms with the GIL held on a loaded 2-core machine (the
     daemon's replies then came late). No collection first: freezing is a list splice, while
     a collection here held the GIL 240 ms just as the first clients' queries arrived. Only
     for a process metaplanner owns (serve, a worker process): cyclic garbage among frozen
-    objects is never collected."""
+    objects is never collected. Thawed on the way out, so that the interpreter's last
+    collection still breaks the import-time cycles of OMPL's bindings (left frozen, nanobind
+    reports their objects "leaked" at every exit)."""
+    if not own_process:
+        yield
+        return
     gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
 
 
 def process_main(

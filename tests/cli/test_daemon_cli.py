@@ -128,7 +128,9 @@ def test_a_bad_scene_file_is_named_with_its_key(tmp_path, capsys):
 def test_serve_races_the_arms_it_is_given_ompl_included():
     """`--arms` with an OMPL planner: a cold start hedges across the untried candidates (the
     two arms and, once the roadmap is ready, its query), so within two recorded races the
-    OMPL arm has raced in the daemon and only the given arms (and the roadmap query) ever run."""
+    OMPL arm has raced in the daemon and only the given arms (and the roadmap query) ever run.
+    The daemon and its workers end without nanobind's "leaked" report (their startup heaps,
+    frozen while serving, are thawed on the way out)."""
     d = start_daemon("--scenario", "planar-2link-spheres", "--arms", "ompl-RRTConnect,RRT-cla")
     try:
         with d.client() as c:
@@ -148,3 +150,4 @@ def test_serve_races_the_arms_it_is_given_ompl_included():
             assert set(last["jobs"]) <= allowed | {"roadmap_grow(PRM-vis)"}
     finally:
         assert d.stop(signal.SIGTERM) == 0, d.output()
+    assert "leaked" not in d.output(), d.output()[-3000:]

@@ -34,6 +34,7 @@ class Daemon:
     out: list[str] = field(default_factory=list)
     err: list[str] = field(default_factory=list)
     client_config: str | None = None  # a Zenoh config for clients (e.g. with credentials)
+    pumps: list[threading.Thread] = field(default_factory=list)
 
     def client(self) -> PlannerClient:
         return PlannerClient(
@@ -45,16 +46,20 @@ class Daemon:
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 20.0) -> int:
         """Signal the daemon and wait for it; SIGKILL (and a failing return code) if it
-        does not exit in time."""
+        does not exit in time. Its output is complete once this returns (what its workers
+        wrote on their way out included)."""
+        rc = self.proc.returncode
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
             try:
-                self.proc.wait(timeout)
+                rc = self.proc.wait(timeout)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
-                return -9999
-        return self.proc.returncode
+                rc = -9999
+        for pump in self.pumps:
+            pump.join(5)
+        return self.proc.returncode if rc is None else rc
 
 
 def _pump(stream, sink: list[str]) -> None:
@@ -86,7 +91,8 @@ def start_daemon(
     )
     d = Daemon(proc, endpoint, ns, client_config=client_config)
     for stream, sink in ((proc.stdout, d.out), (proc.stderr, d.err)):
-        threading.Thread(target=_pump, args=(stream, sink), daemon=True).start()
+        d.pumps.append(threading.Thread(target=_pump, args=(stream, sink), daemon=True))
+        d.pumps[-1].start()
     up = threading.Event()
     with (
         d.client() as c,
