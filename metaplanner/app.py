@@ -109,7 +109,8 @@ class DaemonConfig:
     `infeasible` from the scene's grid (SupervisorConfig); max_queued: plan requests that may wait for
     the cores at once (SupervisorConfig); restart_stale_s: a scene change restarts a race's
     round that ran this long on an older scene (SupervisorConfig); worker_nice: niceness the
-    local workers add once ready (SupervisorConfig)."""
+    local workers add once ready (SupervisorConfig); share_cores: one core per race while
+    queries wait (SupervisorConfig)."""
 
     scenario: str = DEFAULT_SCENARIO
     robot_file: Path | None = None
@@ -131,6 +132,7 @@ class DaemonConfig:
     reachability: bool = True
     restart_stale_s: float = RACE_STALE_RESTART_S
     worker_nice: int = WORKER_NICE
+    share_cores: bool = True
     #: the shared secret remote workers must prove (none: no remote worker is admitted)
     worker_secret_file: Path | None = None
 
@@ -241,6 +243,7 @@ def _daemon_supervisor(config: DaemonConfig, scenario: str) -> Supervisor:
             reachability=config.reachability,
             restart_stale_s=config.restart_stale_s,
             worker_nice=config.worker_nice,
+            share_cores=config.share_cores,
         )
     )
 

@@ -52,7 +52,9 @@ def _tree_rss_mb(pid: int) -> float:
 
 
 class Daemon:
-    def __init__(self, scenario: str, workers: int = 2, policy: str = "adaptive") -> None:
+    def __init__(
+        self, scenario: str, workers: int = 2, policy: str = "adaptive", *extra: str
+    ) -> None:
         self.endpoint = f"tcp/127.0.0.1:{_free_port()}"
         self.namespace = f"bench{time.time_ns() % 10**8}"
         self.proc = subprocess.Popen(
@@ -71,6 +73,7 @@ class Daemon:
                 str(workers),
                 "--policy",
                 policy,
+                *extra,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -133,17 +136,24 @@ def race_stages(d: Daemon) -> dict[str, Any]:
 def throughput(
     d: Daemon, start: list[float], goal: list[float], clients: int, seconds: float
 ) -> dict[str, Any]:
+    """Plans per second with `clients` clients asking back to back, and each plan's round
+    trip as its client saw it (an unsolved plan counts as its deadline)."""
     done: list[int] = [0] * clients
     solved: list[int] = [0] * clients
+    latencies: list[float] = []
     stop = time.monotonic() + seconds
+    deadline_ms = 2000.0
 
     def run(k: int) -> None:
         c = d.new_client()
         try:
             while time.monotonic() < stop:
-                r = c.plan(start, goal, deadline_ms=2000)
+                t = time.perf_counter()
+                r = c.plan(start, goal, deadline_ms=deadline_ms)
+                ok = r["status"] == "solved"
+                latencies.append((time.perf_counter() - t) * 1000.0 if ok else deadline_ms)
                 done[k] += 1
-                solved[k] += r["status"] == "solved"
+                solved[k] += ok
         finally:
             c.close()
 
@@ -160,6 +170,7 @@ def throughput(
         "queries": sum(done),
         "solved": sum(solved),
         "qps": round(sum(done) / elapsed, 2),
+        "round_trip_ms": _pct(latencies, (50, 95, 99)),
     }
 
 
@@ -247,6 +258,14 @@ def bench_daemon(
         out["throughput_scara_door"] = throughput(d, start, goal, clients, seconds)
         out["race_scara_door_ms"] = race_stages(d)
         out["triggers_scara_door"] = triggers(d, start, goal, rate_hz, 5.0)
+    finally:
+        d.close()
+    # the same load on a daemon that races every query on every core, one at a time
+    d = Daemon("scara-door", 2, "adaptive", "--no-share-cores")
+    try:
+        out["throughput_scara_door_one_race_at_a_time"] = throughput(
+            d, start, goal, clients, seconds
+        )
     finally:
         d.close()
     return out

@@ -90,6 +90,12 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
         help="never answer a query infeasible from the scene's grid at resolution (every unreachable query then runs to its deadline)",
     )
     p.add_argument(
+        "--no-share-cores",
+        dest="share_cores",
+        action="store_false",
+        help="race every query on every core, one query at a time, even while others wait (default: while queries wait, each race gets one core and they run side by side, for throughput)",
+    )
+    p.add_argument(
         "--worker-nice",
         type=int,
         default=WORKER_NICE,
@@ -254,6 +260,7 @@ def _serve_config(
         reachability=args.reachability,
         restart_stale_s=_restart_stale_s(args.restart_stale_ms),
         worker_nice=args.worker_nice,
+        share_cores=args.share_cores,
         arms=_arms(args.arms),
         worker_secret_file=_secret_file(args.worker_secret_file),
     )

@@ -10,11 +10,15 @@
    statistics) waits until its reply is out too: on a machine whose scheduler keeps a woken
    worker on the supervisor's core, every millisecond the supervisor works after sending a
    job is a millisecond that job does not run (measured: the worker read its job 1.0-1.5 ms
-   after the send, 0.2 ms when nothing ran after it). One race runs
-   at a time, on every core, and the next starts the moment the previous one has replied.
-   A query's deadline runs from its arrival; waiting queries start earliest deadline first
-   (race/queue.py), and one whose deadline is earlier than the running race's (by more than
-   RACE_PREEMPT_MIN_GAIN_S) preempts it: the running race's jobs are cancelled (their times
+   after the send, 0.2 ms when nothing ran after it). A race owns the cores (worker slots)
+   it starts on until it replies. A query that finds no other waiting races on every free
+   core; under load (share_cores, while other queries wait) each race gets one core and the
+   races run side by side: racing one query on both cores halves the throughput for a gain
+   (the faster of two runs) that is small when the arms' times vary little, while every
+   waiting query pays the queue. A query's deadline runs from its arrival; waiting queries
+   start earliest deadline first (race/queue.py) as cores come free, and when none is, one
+   whose deadline is earlier than that of the running race with the latest deadline (by more
+   than RACE_PREEMPT_MIN_GAIN_S) preempts that race: its jobs are cancelled (their times
    enter the statistics censored, like a loser's) and it waits again with its own deadline,
    resuming with new rounds when its turn comes. A query whose deadline passes while it
    waits gets timeout at its deadline. Shedding: a deadline above the operator's cap
@@ -24,9 +28,10 @@
    single-query arm to solve with, a query on the background roadmap, or more roadmap growth
    (which does not answer the query). An expensive policy has drawn that decision ahead, off
    the race's path (race/decisions.py).
-3. Dispatch. Roadmap jobs go to slot 0, which holds the map; the others fill the other slots,
-   idle slots first (a slot whose worker is still stopping the previous race's loser comes
-   last, and its job starts as soon as that loser is gone). What a slot was running is
+3. Dispatch. Roadmap jobs go to slot 0, which holds the map (only a race that owns it is
+   offered the roadmap); the others fill the race's other slots, idle slots first (a slot
+   whose worker is still stopping the previous race's loser comes last, and its job starts
+   as soon as that loser is gone). What a slot was running is
    cancelled first (a growth job that is to go on is kept). Each job gets the time left until
    the deadline and a seed of its own. If the policy chose nothing that answers the query, the
    first arm runs on one core anyway.
@@ -115,8 +120,9 @@ from metaplanner.race.slots import ROADMAP_SLOT, JobRun, Slots
 
 
 class Races:
-    """The queue of queries and the race that runs. Owned by the supervisor's state: every
-    method runs with it (one decision at a time)."""
+    """The queue of queries and the races that run. Owned by the supervisor's state: every
+    method runs with it (one decision at a time). share_cores: under load, one core per race
+    (module docstring, step 1)."""
 
     def __init__(
         self,
@@ -138,8 +144,10 @@ class Races:
         max_deadline_ms: float = RACE_MAX_DEADLINE_MS,
         reachability: bool = True,
         restart_stale_s: float = RACE_STALE_RESTART_S,
+        share_cores: bool = True,
     ) -> None:
         self.arms, self.context = arms, context
+        self.share_cores = share_cores
         self.default_policy = default_policy
         #: policies named by queries, least recently used first (at most RACE_MAX_POLICIES)
         self._policies: OrderedDict[str, PolicyBase] = OrderedDict()
@@ -152,7 +160,7 @@ class Races:
         self.pending = WaitQueue(max_queued)
         for k in ("busy", "preempted", "expired_waiting", "stale_restarts"):
             counters.setdefault(k, 0)
-        self.current: Race | None = None
+        self.running: list[Race] = []  # started, not replied, not suspended; oldest first
         self.ended_at = 0.0  # perf_counter: the last race replied
         #: allocation requests by what they say, oldest first (at most RACE_MAX_REQUESTS)
         self._requests: dict[tuple[Any, ...], AllocationRequest] = {}
@@ -176,7 +184,8 @@ class Races:
             )
             return
         deadline = submitted + req.deadline_ms / 1000.0
-        if self.current is None and not self.pending:  # it races now: checked once dispatched
+        if not self.pending and (not self.running or self._free_slots()):
+            # it races now: checked once dispatched
             self.pending.push(req, fut, submitted, deadline)
             return
         if self.pending.full:
@@ -195,17 +204,33 @@ class Races:
         self.pending.push(req, fut, submitted, deadline, self.scene.version)
 
     def start_next(self) -> None:
-        """The earliest deadline races: the next waiting one when the cores are free, or a
-        waiting one whose deadline is well before the running race's (preemption)."""
-        nxt = self.pending.peek()
-        if nxt is None:
-            return
-        race = self.current
-        if race is not None:
-            if race.done or nxt.deadline >= race.deadline - RACE_PREEMPT_MIN_GAIN_S:
+        """The earliest deadlines race: waiting queries while a core is free, or a waiting
+        one whose deadline is well before that of the running race with the latest deadline
+        (preemption: that race waits again)."""
+        while (nxt := self.pending.peek()) is not None:
+            if not self._free_slots():
+                victim = max(self.running, key=lambda r: r.deadline, default=None)
+                if victim is None or nxt.deadline >= victim.deadline - RACE_PREEMPT_MIN_GAIN_S:
+                    return
+                self._suspend(victim)
+            if not self._start(self.pending.pop()):
                 return
-            self._suspend(race)
-        self._start(self.pending.pop())
+
+    def _free_slots(self) -> list[int]:
+        """Live slots no running race owns, the idlest first (slot 0, the roadmap's, last
+        among equals: a race on one core leaves the map's worker to a race that can use it)."""
+        owned = {i for r in self.running for i in r.slots}
+        free = [i for i in self._slots.live() if i not in owned]
+        return sorted(free, key=lambda i: (self._slots.busyness(i), i == ROADMAP_SLOT))
+
+    def _cores_for_next(self) -> list[int]:
+        """The cores the race that starts now runs on: every free one, or one while other
+        queries wait (share_cores; a supervisor with no single-query arm needs the roadmap's
+        worker)."""
+        free = self._free_slots()
+        if self.share_cores and self.pending and self.arms and len(free) > 1:
+            return free[:1]
+        return free
 
     @property
     def cached_policies(self) -> int:
@@ -216,12 +241,14 @@ class Races:
         return len(self._requests)
 
     def next_deadline(self) -> float:
-        """When the clock must come next: the running race's deadline or the earliest
+        """When the clock must come next: a running race's deadline or the earliest
         waiting one's (perf_counter; inf: none)."""
-        race, nxt = self.current, self.pending.peek()
+        nxt = self.pending.peek()
         out = float("inf")
-        if race is not None and not race.done:
-            out = min(race.deadline, self.reach.starts_at(race.started, self.scene.version))
+        for race in self.running:
+            if not race.done:
+                at = min(race.deadline, self.reach.starts_at(race.started, self.scene.version))
+                out = min(out, at)
         return min(out, nxt.deadline) if nxt is not None else out
 
     def policy(self, name: str | None) -> PolicyBase:
@@ -241,7 +268,8 @@ class Races:
         ran) and it waits again with its own deadline."""
         race.suspended = True
         self._cancel_jobs(race)
-        self.current = None
+        self.running.remove(race)
+        race.slots = []
         self.counters["preempted"] += 1
         self.pending.push(
             race.req, race.future, race.submitted, race.deadline, self.scene.version, race
@@ -255,7 +283,8 @@ class Races:
 
     def _resume(self, race: Race) -> None:
         race.suspended = False
-        self.current = race
+        race.slots = self._cores_for_next()
+        self.running.append(race)
         self._round_or_abort(race)
 
     def _round_or_abort(self, race: Race) -> None:
@@ -269,20 +298,22 @@ class Races:
     def _ended(self, race: Race) -> None:
         """The race has replied: the cores are free for the next (or, a preempted race whose
         loser won while it waited, it leaves the queue)."""
-        if self.current is race:
-            self.current = None
+        if race in self.running:
+            self.running.remove(race)
+            race.slots = []
             self.ended_at = time.perf_counter()
         elif race.suspended:
             race.suspended = False
             self.pending.remove_race(race)
 
-    def _start(self, w: Waiting) -> None:
+    def _start(self, w: Waiting) -> bool:
         """Step 1's check of a query that raced at once comes after its jobs are sent (the
         workers start meanwhile; a bad query's jobs are cancelled and it gets its status);
-        only what the wire could not carry (wrong length, not finite) is refused before."""
+        only what the wire could not carry (wrong length, not finite) is refused before.
+        False: it waits again (every worker is being respawned)."""
         if w.race is not None:
             self._resume(w.race)
-            return
+            return True
         req, fut, submitted, checked_at = w.req, w.future, w.submitted, w.checked_at
         now = time.perf_counter()
         check_after = checked_at is None and sendable(req, self.world.robot.dof)
@@ -290,19 +321,18 @@ class Races:
             bad = check_request(self.world, req.start, req.goal)
             if bad is not None:
                 self.refuse(fut, req, *bad)
-                return
+                return True
         try:
             policy = self.policy(req.policy)
         except ValueError as e:
             self.refuse(fut, req, Status.INVALID_REQUEST, f"policy: {e}")
-            return
-        live = self._slots.live()
-        if not live:
+            return True
+        if not self._slots.live():
             if self._slots.respawning():  # every worker is between a death and its respawn
                 self.pending.push(req, fut, submitted, w.deadline, w.checked_at)
-                return
+                return False
             self.refuse(fut, req, Status.INTERNAL_ERROR, "no worker is running (see the log)")
-            return
+            return True
         # a policy that reads the query's contexts needs them now; for any other, they are
         # found after the jobs are out (the recording needs them only when the race ends)
         qc = (
@@ -311,20 +341,24 @@ class Races:
             else None
         )
         context, fallbacks = (qc.context, qc.fallbacks) if qc else (self.context, ())
-        key = (len(live), float(req.deadline_ms), self._bg.ready, context, fallbacks)
+        slots = self._cores_for_next()
+        roadmap = self._bg.arm if ROADMAP_SLOT in slots else None
+        ready = self._bg.ready and roadmap is not None
+        key = (len(slots), float(req.deadline_ms), roadmap, ready, context, fallbacks)
         alloc = self._requests.get(key) or self._new_request(*key)
         race = Race(next(self._rids), req, fut, submitted, now, w.deadline, alloc, policy)
+        race.slots = slots
         if qc is not None:
             race.contexts = qc.recording
-        self.current = race
+        self.running.append(race)
         self.counters["races"] += 1
         try:
             self._round(race)
         except ValueError as e:  # the policy cannot serve this request (e.g. an arm it needs)
-            self.current = None
+            self.running.remove(race)
             self.ended_at = time.perf_counter()
             self.refuse(fut, req, Status.INVALID_REQUEST, f"policy: {e}")
-            return
+            return True
         self.latencies.add("waited", (now - submitted) * 1000.0)
         self.latencies.add("dispatch", (time.perf_counter() - now) * 1000.0)
         predicted = self.decisions.prediction()
@@ -332,6 +366,7 @@ class Races:
         if self._obs.wants("race_start") or self._obs.wants("race_end"):
             self._settled(race)  # their data needs it now, in the order of the race
         self._answer_unreachable(race)
+        return True
 
     def _settled(self, race: Race) -> None:
         """The race's deferred start (step 1's check, the decision's prediction, the query's
@@ -374,18 +409,24 @@ class Races:
         self._end_without_path(race, Status.INFEASIBLE, r.describe())
 
     def _reach_ready(self) -> None:
-        race = self.current
-        if race is not None and not race.done and not race.suspended:
-            self._answer_unreachable(race)
+        for race in list(self.running):
+            if not race.done:
+                self._answer_unreachable(race)
 
     def _new_request(
-        self, cores: int, deadline_ms: float, ready: bool, context: str, fallbacks: tuple[str, ...]
+        self,
+        cores: int,
+        deadline_ms: float,
+        roadmap: str | None,
+        ready: bool,
+        context: str,
+        fallbacks: tuple[str, ...],
     ) -> AllocationRequest:
         """What the policy is told: one (validated, hashable) object per distinct request."""
         alloc = AllocationRequest(
-            cores, deadline_ms, self.arms, context, self._bg.arm, ready, fallbacks=fallbacks
+            cores, deadline_ms, self.arms, context, roadmap, ready, fallbacks=fallbacks
         )
-        self._requests[(cores, deadline_ms, ready, context, fallbacks)] = alloc
+        self._requests[(cores, deadline_ms, roadmap, ready, context, fallbacks)] = alloc
         while len(self._requests) > RACE_MAX_REQUESTS:  # per-query deadlines must not grow it
             self._requests.pop(next(iter(self._requests)))
         return alloc
@@ -403,21 +444,33 @@ class Races:
         self._ended(race)
 
     def workers_back(self) -> None:
-        """The running race was left with no job because no worker was running (each died
-        while starting and backs off): once a slot has a worker again, a new round."""
-        race = self.current
-        if race is None or race.done or race.suspended or race.jobs or not self._slots.live():
-            return
-        if time.perf_counter() >= race.deadline - RACE_MIN_ROUND_S:
-            return
-        self._round_or_abort(race)
+        """A running race was left with no job because its workers died (and back off): once
+        a slot has a worker again, a new round on it."""
+        for race in list(self.running):
+            if race.done or race.jobs or not self._slots.live():
+                continue
+            if time.perf_counter() >= race.deadline - RACE_MIN_ROUND_S:
+                continue
+            if not self._live_slots(race):
+                race.slots = self._free_slots()[:1]
+                if not race.slots:
+                    continue
+            self._round_or_abort(race)
+
+    def _live_slots(self, race: Race) -> list[int]:
+        """The race's slots that have a worker, the idlest first."""
+        live = set(self._slots.live())
+        return sorted((i for i in race.slots if i in live), key=self._slots.busyness)
 
     # -- 9. the scene changed under the race ---------------------------------------------
     def scene_changed(self) -> None:
         """Called after the new scene went out to the workers: a round that has run long enough
         on an older scene starts again on this one."""
-        race = self.current
-        if race is None or race.done or race.suspended or not race.jobs:
+        for race in list(self.running):
+            self._restart_if_stale(race)
+
+    def _restart_if_stale(self, race: Race) -> None:
+        if race.done or not race.jobs:
             return
         now = time.perf_counter()
         if now - race.round_started < self.restart_stale_s * 2**race.restarts:
@@ -446,14 +499,13 @@ class Races:
         if race.rounds > 1:  # a later round has only the time that is left
             alloc = alloc.with_deadline(max(RACE_MIN_JOB_BUDGET_MS, self._left_ms(race)))
         jobs = self.decisions.decide(race.policy, alloc, self._rng)
-        live = sorted(self._slots.live(), key=self._slots.busyness)
+        live = self._live_slots(race)
         for slot, job in assign(jobs, live, self.arms):
             if job.kind == "roadmap_grow":
                 self._bg.keep_growing(slot)
             else:
                 self._slots.cancel_slot(slot)
                 self._dispatch(race, slot, job)
-        live = self._slots.live()
         if not race.jobs and live:  # nothing that answers the query: fall back to an arm
             job = (
                 Job("solve", self.arms[0])
@@ -613,7 +665,7 @@ class Races:
         slot = ended.slot
         if race.refills >= RACE_MAX_REFILLS or slot in race.distrusted:
             return False
-        if slot not in self._slots.live():
+        if slot not in self._live_slots(race):
             return False
         if self._slots[slot].running is not None:  # the core is not free after all
             return False
@@ -646,16 +698,12 @@ class Races:
     # -- 8. the deadline -------------------------------------------------------------------
     def check_deadline(self) -> None:
         now = time.perf_counter()
-        race = self.current
         version = self.scene.version
-        if (
-            race is not None
-            and not race.done
-            and now >= self.reach.starts_at(race.started, version)
-        ):
-            self.reach.want(version)
-        if race is not None and not race.done and now >= race.deadline:
-            self.timeout(race)
+        for race in list(self.running):
+            if not race.done and now >= self.reach.starts_at(race.started, version):
+                self.reach.want(version)
+            if not race.done and now >= race.deadline:
+                self.timeout(race)
         for w in self.pending.expired(now):  # their deadline came while they waited
             if w.race is not None:
                 w.race.suspended = False
@@ -747,9 +795,10 @@ class Races:
         self._reply(fut, PlanReply(status, [], None, 0.0, self.scene.version, req.id, error))
 
     def shutdown(self) -> None:
-        """The running race times out; queued queries are refused."""
-        if self.current is not None and not self.current.done:
-            self.timeout(self.current)
+        """The running races time out; queued queries are refused."""
+        for race in list(self.running):
+            if not race.done:
+                self.timeout(race)
         for w in self.pending.drain():
             if w.race is not None:
                 w.race.suspended = False

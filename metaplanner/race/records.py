@@ -45,6 +45,7 @@ class Race:
     round_started: float = 0.0  # perf_counter: the latest round went out
     restarts: int = 0  # rounds restarted by a scene change (step 9)
     restarted: set[str] = field(default_factory=set)  # their cancelled jobs not yet reported
+    slots: list[int] = field(default_factory=list)  # the cores it owns while it runs
     #: its deferred start (race/races.py step 1): None once done
     settle: Callable[[], None] | None = None
 

@@ -80,7 +80,9 @@ class SupervisorConfig:
     (race/reachability.py; robots whose grid is small). restart_stale_s: a scene change
     restarts a race's round that has run this long on an older scene (doubling per restart;
     inf: never, jobs finish against the scene they started on). worker_nice: niceness the
-    local workers add once ready (0: the supervisor's own priority)."""
+    local workers add once ready (0: the supervisor's own priority). share_cores: while
+    queries wait, each race gets one core and races run side by side (False: one race at a
+    time on every core; race/races.py step 1)."""
 
     scenario: str
     workers: int = 2
@@ -98,6 +100,7 @@ class SupervisorConfig:
     reachability: bool = True
     restart_stale_s: float = RACE_STALE_RESTART_S
     worker_nice: int = WORKER_NICE
+    share_cores: bool = True
 
     def __post_init__(self) -> None:
         if self.workers < 1:
@@ -191,6 +194,7 @@ class Supervisor:
             max_deadline_ms=config.max_deadline_ms,
             reachability=config.reachability,
             restart_stale_s=config.restart_stale_s,
+            share_cores=config.share_cores,
         )
         self._reports = WorkerReports(
             self._slots,
@@ -371,7 +375,7 @@ class Supervisor:
         self._races.workers_back()
         self._races.start_next()
         if (
-            self._races.current is None
+            not self._races.running
             and not self._races.pending
             and time.perf_counter() - self._races.ended_at >= ROADMAP_IDLE_DELAY_S
         ):

@@ -1,6 +1,6 @@
-"""`metaplanner bench-daemon` through the CLI, at small sizes: two real daemons on loopback, and
-the figures it prints (round trips beside a query that does not race, the daemon's own race
-stages, throughput, triggers). Figures are checked for shape and counts, never for speed."""
+"""`metaplanner bench-daemon` through the CLI, at small sizes: three real daemons on loopback,
+and the figures it prints (round trips beside a query that does not race, the daemon's own race
+stages, throughput with the cores shared under load and one race at a time, triggers). Figures are checked for shape and counts, never for speed."""
 
 from __future__ import annotations
 
@@ -45,6 +45,18 @@ def test_bench_daemon_prints_the_race_stages_beside_the_round_trips():
     tp = r["throughput_scara_door"]
     assert tp["clients"] == 2 and tp["queries"] >= 1 and tp["qps"] > 0
     assert r["race_scara_door_ms"]["dispatch"]["n"] >= tp["queries"]
+    assert tp["round_trip_ms"]["p50"] <= tp["round_trip_ms"]["p95"]
+    one = r["throughput_scara_door_one_race_at_a_time"]
+    assert (
+        one["clients"] == 2
+        and one["queries"] >= 1
+        and set(one["round_trip_ms"])
+        == {
+            "p50",
+            "p95",
+            "p99",
+        }
+    )
     for key in ("triggers_trivial", "triggers_scara_door"):
         t = r[key]
         assert t["sent"] == 20 and t["published"] + (t["dropped"] or 0) <= t["sent"]
