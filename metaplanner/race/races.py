@@ -406,6 +406,10 @@ class Races:
             return
         self.reach.answers += 1
         race.refused = True  # not recorded: no arm could have won
+        # the answer rests on the grid, not on the arms' curves (which know nothing of
+        # reachability and predicted a path): what the reply predicts is no path
+        race.decision = {**race.decision, "predicted_p_deadline": 0.0, "answered_by": "grid"}
+        self.last_decision = race.decision
         self._end_without_path(race, Status.INFEASIBLE, r.describe())
 
     def _reach_ready(self) -> None:

@@ -91,6 +91,9 @@ def test_the_daemon_answers_an_unreachable_goal_infeasible(trapped_sup, planar):
     # the same scene: the next one is answered from the grid it has
     again = sup.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 20_000)).result(60)
     assert again.status == Status.INFEASIBLE
+    # what the answer predicts is the grid's (no path), not the arms' curves' (a path)
+    last = sup.snapshot()["counters"]["decisions"]["last"]
+    assert last["predicted_p_deadline"] == 0.0 and last["answered_by"] == "grid", last
     reach = sup.snapshot()["counters"]["reachability"]
     assert reach["grids_computed"] == 1 and reach["infeasible_answers"] == 2
     assert reach["scene_version"] == sup.scene.version
