@@ -189,6 +189,10 @@ class _Series:
     clocks: deque[int]  # the scope's clock at each sample's recording
     total_recorded: int = 0
     _curve: SurvivalCurve | None = field(default=None, repr=False)
+    #: durations, censored flags and clocks as arrays, built once per recording (a decision
+    #: reads every series dozens of times: converting 512 samples each time was a tenth of
+    #: the daemon's GIL time under load)
+    _arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
 
 class TimeToSolutionStats:
@@ -227,7 +231,7 @@ class TimeToSolutionStats:
         s.samples.append(sample)
         s.clocks.append(clock if self.config.scope == "context" else s.total_recorded + 1)
         s.total_recorded += 1
-        s._curve = None
+        s._curve = s._arrays = None
         return sample
 
     def clear_context(self, context: str) -> None:
@@ -250,8 +254,7 @@ class TimeToSolutionStats:
         if not s:
             return np.empty(0)
         now = self._context_clock[context] if self.config.scope == "context" else s.total_recorded
-        age = now - np.fromiter(s.clocks, dtype=float, count=len(s.clocks))
-        return self.config.forgetting**age
+        return self.config.forgetting ** (now - self._arrays(s)[2])
 
     def counts(self, arm: str, context: str) -> tuple[int, int]:
         """(events, censored) among the kept samples (unweighted)."""
@@ -272,6 +275,11 @@ class TimeToSolutionStats:
         `policies.base.AllocationRequest.estimation_contexts`)."""
         return sum(self.effective_samples(a, context) for a in self._arms.get(context, ()))
 
+    def has_context(self, context: str) -> bool:
+        """Whether the context holds any sample (`context_samples(context) > 0`, without
+        computing a weight)."""
+        return any((a, context) in self._series for a in self._arms.get(context, ()))
+
     def contexts(self) -> list[str]:
         """Contexts with data, least recently recorded first."""
         return list(self._arms)
@@ -286,7 +294,7 @@ class TimeToSolutionStats:
         if s is None:
             return self._prior_curve()
         if s._curve is None:
-            d, c = self._arrays(s)
+            d, c, _ = self._arrays(s)
             # KM is invariant to a common weight factor, so weigh relative to this series'
             # newest sample: the same estimate, no underflow for an arm not run for long,
             # and the cache stays valid while other arms of the context record.
@@ -323,7 +331,7 @@ class TimeToSolutionStats:
             c = np.asarray([False])
             w = np.asarray([1.0])
         else:
-            d0, c0 = self._arrays(s)
+            d0, c0, _ = self._arrays(s)
             d = np.append(d0, cfg.prior_ms)
             c = np.append(c0, False)
             alpha = np.append(self.weights(arm, context), cfg.prior_weight)
@@ -341,7 +349,7 @@ class TimeToSolutionStats:
         grid = np.asarray(grid, dtype=float)
         if s is None:  # the prior atom alone: S = 0 from prior_ms on, in every draw
             return np.broadcast_to(np.where(grid < cfg.prior_ms, 1.0, 0.0), (n, grid.size)).copy()
-        d0, c0 = self._arrays(s)
+        d0, c0, _ = self._arrays(s)
         d = np.append(d0, cfg.prior_ms)
         c = np.append(c0, False)
         alpha = np.append(self.weights(arm, context), cfg.prior_weight)
@@ -393,17 +401,24 @@ class TimeToSolutionStats:
     # -- internals -----------------------------------------------------------------------
 
     def _own_weights(self, s: _Series) -> np.ndarray:
-        age = s.clocks[-1] - np.fromiter(s.clocks, dtype=float, count=len(s.clocks))
-        return self.config.forgetting**age
+        clocks = self._arrays(s)[2]
+        return self.config.forgetting ** (clocks[-1] - clocks)
 
     def _prior_curve(self) -> SurvivalCurve:
         return SurvivalCurve(np.asarray([self.config.prior_ms]), np.asarray([0.0]))
 
     @staticmethod
-    def _arrays(s: _Series) -> tuple[np.ndarray, np.ndarray]:
-        d = np.fromiter((x.duration_ms for x in s.samples), dtype=float, count=len(s.samples))
-        c = np.fromiter((x.censored for x in s.samples), dtype=bool, count=len(s.samples))
-        return d, c
+    def _arrays(s: _Series) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(durations, censored, clocks) of the kept samples, oldest first (read-only)."""
+        if s._arrays is None:
+            n = len(s.samples)
+            d = np.fromiter((x.duration_ms for x in s.samples), dtype=float, count=n)
+            c = np.fromiter((x.censored for x in s.samples), dtype=bool, count=n)
+            k = np.fromiter(s.clocks, dtype=float, count=n)
+            for a in (d, c, k):
+                a.flags.writeable = False
+            s._arrays = (d, c, k)
+        return s._arrays
 
 
 def _finite_or_none(x: float) -> float | None:

@@ -436,7 +436,7 @@ class Races:
         return alloc
 
     def _known_context(self, context: str) -> bool:
-        return self.decisions.stats.context_samples(context) > 0
+        return self.decisions.stats.has_context(context)
 
     def _abort(self, race: Race, status: Status, error: str) -> None:
         """A query found bad after its jobs were sent: they are cancelled, nothing of the race

@@ -194,6 +194,27 @@ def test_context_scope_ages_an_arm_that_is_not_run():
     assert after.values == pytest.approx(before.values)
 
 
+def test_estimates_read_between_recordings_follow_every_new_sample():
+    """The per-series arrays are built once per recording: reads between recordings (a
+    decision reads every series many times) see each new sample, the dropped oldest one
+    included, and the cheap context check agrees with the weighted one."""
+    stats = TimeToSolutionStats(StatsConfig(forgetting=0.9, max_samples=4))
+    fresh = TimeToSolutionStats(StatsConfig(forgetting=0.9, max_samples=4))
+    assert not stats.has_context("c") and stats.context_samples("c") == 0
+    for i, d in enumerate((5.0, 50.0, 7.0, 70.0, 9.0, 90.0)):
+        stats.curve("A", "c"), stats.effective_samples("A", "c")  # cached in between
+        stats.record("A", "c", d, i % 2 == 1)
+        fresh.record("A", "c", d, i % 2 == 1)
+        rebuilt = TimeToSolutionStats(StatsConfig(forgetting=0.9, max_samples=4))
+        for x in fresh.samples("A", "c"):
+            rebuilt.record("A", "c", x.duration_ms, x.censored)
+        assert stats.curve("A", "c").values.tolist() == rebuilt.curve("A", "c").values.tolist()
+        assert stats.effective_samples("A", "c") == pytest.approx(fresh.effective_samples("A", "c"))
+        assert stats.has_context("c") and stats.context_samples("c") > 0
+    stats.clear_context("c")
+    assert not stats.has_context("c") and stats.context_samples("c") == 0
+
+
 def test_half_life_config():
     cfg = StatsConfig.with_half_life(10)
     assert cfg.forgetting**10 == pytest.approx(0.5)
