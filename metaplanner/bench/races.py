@@ -33,6 +33,9 @@ from metaplanner.bench.tables import fmt_num
 from metaplanner.model.scenario import Scenario
 from metaplanner.planning.results import Status
 from metaplanner.planning.solving import solve
+from metaplanner.policies.allocation import make_policy
+from metaplanner.policies.base import AllocationRequest
+from metaplanner.policies.statistics import TimeToSolutionStats
 from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
 from metaplanner.race.wire import ROADMAP_NOT_READY
 
@@ -134,9 +137,15 @@ def run_policy(
     workers: int,
     seed: int,
     reachability: bool = True,
+    arms: tuple[str, ...] | None = None,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     cfg = SupervisorConfig(
-        sc.source, workers=workers, policy=policy, seed=seed, reachability=reachability
+        sc.source,
+        workers=workers,
+        policy=policy,
+        seed=seed,
+        reachability=reachability,
+        **({"arms": arms} if arms else {}),
     )
     sup = app.supervisor(cfg)
     predicted: dict[str, float | None] = {}
@@ -224,6 +233,21 @@ def run_baseline(
     }
 
 
+def check_policies(
+    policies: tuple[str, ...], arms: tuple[str, ...] | None, workers: int, deadline_ms: float
+) -> None:
+    """Every policy can serve the portfolio (a ValueError naming the first that cannot):
+    a fixed policy on an arm outside it would otherwise answer every query invalid."""
+    portfolio = tuple(arms or SupervisorConfig.arms)
+    roadmap = SupervisorConfig.roadmap_arm
+    req = AllocationRequest(max(1, workers), deadline_ms, portfolio, "check", roadmap)
+    for spec in policies:
+        try:
+            make_policy(spec).allocate(req, TimeToSolutionStats(), np.random.default_rng(0))
+        except ValueError as e:
+            raise ValueError(f"{e} (race-bench --arms sets the portfolio)") from None
+
+
 def race_bench(
     scenarios: list[str],
     policies: tuple[str, ...] = DEFAULT_POLICIES,
@@ -235,11 +259,13 @@ def race_bench(
     on_progress: Callable[[str], None] | None = None,
     streams: tuple[str, ...] = ("scenario",),
     reachability: tuple[bool, ...] = (True,),
+    arms: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     """Every policy on each scenario's query streams, then the baseline (and, with
     single_arms, each fixed policy's arm alone for equation 2). on_progress gets a line as
     each part starts. One entry per (scenario, stream). reachability: run each policy with
-    the supervisor's infeasible answers on, off (labelled "(no grid)"), or both."""
+    the supervisor's infeasible answers on, off (labelled "(no grid)"), or both. arms: the
+    supervisor's portfolio (None: its default)."""
 
     def progress(line: str) -> None:
         if on_progress is not None:
@@ -251,6 +277,7 @@ def race_bench(
         "queries": queries,
         "deadline_ms": deadline_ms,
         "workers": workers,
+        "arms": list(arms or SupervisorConfig.arms),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "scenarios": [],
     }
@@ -264,7 +291,7 @@ def race_bench(
         tag = f"{sc.name}" if kind == "scenario" else f"{sc.name} --stream {kind}"
         for policy, reach in itertools.product(policies, reachability):
             progress(f"{tag}: {policy}{'' if reach else ' (no grid)'} ({queries} queries)")
-            summary, extra = run_policy(sc, policy, stream, deadline_ms, workers, seed, reach)
+            summary, extra = run_policy(sc, policy, stream, deadline_ms, workers, seed, reach, arms)
             cancels += extra["cancel_latency_ms"]
             overheads += extra["overhead_ms"]
             entry["policies"].append(summary)

@@ -268,11 +268,13 @@ def add_bench_certify(sub: Sub) -> None:
 def cmd_race_bench(args: argparse.Namespace) -> int:
     from metaplanner.bench.races import (
         DEFAULT_POLICIES,
+        check_policies,
         format_report,
         plot,
         race_bench,
         write_json,
     )
+    from metaplanner.cli.daemon import parse_arms
     from metaplanner.model.scenario import builtin_names
 
     if args.suite == "paper":
@@ -281,9 +283,16 @@ def cmd_race_bench(args: argparse.Namespace) -> int:
         scenarios = [n for n in builtin_names() if "paper_table" in app.scenario(n).bench]
     else:
         scenarios = args.scenarios or ["planar-2link-spheres"]
+    policies = tuple(args.policy) if args.policy else DEFAULT_POLICIES
+    arms = parse_arms(args.arms)
+    try:
+        check_policies(policies, arms, args.workers, args.deadline_ms)
+    except ValueError as e:
+        raise MetaplannerError(str(e)) from None
     result = race_bench(
         scenarios,
-        tuple(args.policy) if args.policy else DEFAULT_POLICIES,
+        policies,
+        arms=arms,
         queries=args.queries,
         deadline_ms=args.deadline_ms,
         seed=args.seed,
@@ -320,6 +329,12 @@ def add_race_bench(sub: Sub) -> None:
         "collision-free pairs, a scene switching between two regimes every 10 queries, "
         "queries from several regions, or random pairs the scene's grid does not prove "
         "unconnected (metaplanner/bench/streams.py)",
+    )
+    p.add_argument(
+        "--arms",
+        metavar="ARM,ARM,...",
+        help="the supervisor's single-query arms for every policy, OMPL's included, as "
+        "`serve --arms` (default: the daemon's portfolio)",
     )
     p.add_argument("--queries", type=int, default=40)
     p.add_argument("--deadline-ms", type=float, default=1000.0)

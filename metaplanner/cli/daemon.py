@@ -178,7 +178,8 @@ def _restart_stale_s(text: str) -> float:
     return ms / 1000.0
 
 
-def _arms(text: str | None) -> tuple[str, ...] | None:
+def parse_arms(text: str | None) -> tuple[str, ...] | None:
+    """`--arms ARM,ARM,...` as a tuple (None: the default portfolio)."""
     if text is None:
         return None
     arms = tuple(a.strip() for a in text.split(",") if a.strip())
@@ -261,7 +262,7 @@ def _serve_config(
         restart_stale_s=_restart_stale_s(args.restart_stale_ms),
         worker_nice=args.worker_nice,
         share_cores=args.share_cores,
-        arms=_arms(args.arms),
+        arms=parse_arms(args.arms),
         worker_secret_file=_secret_file(args.worker_secret_file),
     )
 

@@ -66,3 +66,21 @@ def test_the_grid_on_and_off_on_the_same_queries(tmp_path, capsys):
     labels = [p["policy"] for p in entry["policies"]]
     assert labels == ["fixed:RRT-vis", "fixed:RRT-vis (no grid)", "ompl-rrtconnect"]
     assert all(p["queries"] == 2 for p in entry["policies"])
+
+
+def test_arms_set_the_portfolio_every_policy_races(tmp_path, capsys):
+    """--arms: the supervisor's single-query arms, OMPL's included, as `serve --arms`; a
+    fixed policy on an arm outside the default portfolio races it, and the JSON records the
+    portfolio."""
+    out = tmp_path / "race.json"
+    argv = ["race-bench", "planar-2link-spheres", "--policy", "fixed:ompl-RRTConnect"]
+    argv += ["--arms", "RRT-vis,ompl-RRTConnect", "--queries", "2", "--deadline-ms", "3000"]
+    argv += ["--workers", "1", "--json", str(out)]
+    assert main(argv) == 0
+    doc = json.loads(out.read_text())
+    assert doc["arms"] == ["RRT-vis", "ompl-RRTConnect"]
+    raced = doc["scenarios"][0]["policies"][0]
+    assert raced["policy"] == "fixed:ompl-RRTConnect"
+    assert raced["wins"] == {"ompl-RRTConnect": raced["solved"]} and raced["solved"] >= 1
+    assert main([*argv[:4], "--arms", "RRT-vis", "--queries", "1", "--workers", "1"]) == 2
+    assert "ompl-RRTConnect not available" in capsys.readouterr().err
