@@ -53,7 +53,9 @@
    the reply. A roadmap query's outcome (solved or not, how long) also feeds the PRM tuner.
 7. Work conservation. A job that ends without a path while the query is open frees its core,
    which gets the policy's next best job at once (`refill`, on the time left; at most
-   RACE_MAX_REFILLS per race; event job_refill). If no job is left and enough of the deadline
+   RACE_MAX_REFILLS per race; event job_refill). So does a core that another race freed once
+   no query waits (`widen`: the open race with the earliest deadline; job_refill with ended
+   None). If no job is left and enough of the deadline
    is, the policy is asked again for a whole round, with the time that is left.
 8. Timeout. At the deadline the race replies timeout and its jobs are cancelled.
 9. A scene change during a race is applied at once to the supervisor's scene and sent to every
@@ -500,10 +502,13 @@ class Races:
         race.rounds += 1
         race.round_started = time.perf_counter()
         alloc = race.alloc
-        if race.rounds > 1:  # a later round has only the time that is left
-            alloc = alloc.with_deadline(max(RACE_MIN_JOB_BUDGET_MS, self._left_ms(race)))
-        jobs = self.decisions.decide(race.policy, alloc, self._rng)
         live = self._live_slots(race)
+        if race.rounds > 1:  # a later round has only the time that is left, on the cores
+            # the race holds now (one more from widen, one fewer if a worker died)
+            alloc = alloc.with_deadline(max(RACE_MIN_JOB_BUDGET_MS, self._left_ms(race)))
+            if live and len(live) != alloc.cores:
+                alloc = dataclasses.replace(alloc, cores=len(live))
+        jobs = self.decisions.decide(race.policy, alloc, self._rng)
         for slot, job in assign(jobs, live, self.arms):
             if job.kind == "roadmap_grow":
                 self._bg.keep_growing(slot)
@@ -666,10 +671,38 @@ class Races:
         self.timeout(race)
 
     def _refill(self, race: Race, ended: JobRun) -> bool:
-        slot = ended.slot
-        if race.refills >= RACE_MAX_REFILLS or slot in race.distrusted:
+        if ended.slot in race.distrusted or ended.slot not in self._live_slots(race):
             return False
-        if slot not in self._live_slots(race):
+        return self._add_job(race, ended.slot, ended.job, ended.job_id)
+
+    def widen(self) -> None:
+        """Work-conserving with shared cores: once nothing waits, a core no race owns goes to
+        the open race with the earliest deadline, as one more job of its policy's choice (its
+        refill, as if one of its jobs had ended, on the time left): a race that got one core
+        while others waited does not leave the other idle once they are gone."""
+        if not self.share_cores or self.pending or not self.running:
+            return
+        now = time.perf_counter()
+        for slot in self._free_slots():
+            if not self._slots.idle(slot):
+                continue  # still stopping a loser (or growing the map): its report comes back
+            open_races = [
+                r
+                for r in self.running
+                if not r.done and r.jobs and now < r.deadline - RACE_MIN_ROUND_S
+            ]
+            if not open_races:
+                return
+            race = min(open_races, key=lambda r: r.deadline)
+            race.slots.append(slot)
+            if not self._add_job(race, slot, next(iter(race.jobs.values())).job, None):
+                race.slots.remove(slot)
+
+    def _add_job(self, race: Race, slot: int, ended: Job, ended_id: str | None) -> bool:
+        """One more job of the race on an idle slot of its own (the policy's refill after
+        `ended`); False when the policy leaves the core idle or the race has refilled enough.
+        ended_id: the job whose end freed the core (None: the core came from another race)."""
+        if race.refills >= RACE_MAX_REFILLS:
             return False
         if self._slots[slot].running is not None:  # the core is not free after all
             return False
@@ -682,7 +715,7 @@ class Races:
             roadmap_ready=ready,
         )
         running = [r.job for r in race.jobs.values()]
-        job = self.decisions.refill(race.policy, alloc, running, ended.job, self._rng)
+        job = self.decisions.refill(race.policy, alloc, running, ended, self._rng)
         if job is None or (job.kind != "solve" and not ready):
             return False
         race.refills += 1
@@ -692,7 +725,7 @@ class Races:
                 "job_refill",
                 race=race.rid,
                 worker=slot,
-                ended=ended.job_id,
+                ended=ended_id,
                 job=race.tried[-1]["job"],
                 arm=str(job),
                 left_ms=alloc.deadline_ms,

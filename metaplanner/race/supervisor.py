@@ -374,6 +374,7 @@ class Supervisor:
         self._slots.respawn_due(time.monotonic())
         self._races.workers_back()
         self._races.start_next()
+        self._races.widen()
         if (
             not self._races.running
             and not self._races.pending

@@ -1,7 +1,7 @@
 """Under load the supervisor shares its cores between waiting queries (race/races.py step 1):
 real worker processes, a burst of plans at once. Each race owns the cores it runs on: two
-races side by side never hold the same worker, and every path is free by an independent
-check."""
+races side by side never hold the same worker, every path is free by an independent check,
+and a core freed once nothing waits goes to a race still open (step 7)."""
 
 from __future__ import annotations
 
@@ -12,13 +12,13 @@ from metaplanner import app
 from metaplanner.planning.results import Status
 from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
 from tests.support.collisions import independent_collisions
+from tests.support.scenes import trap_mutations
 
 BURST = 6
 
 
-def _burst(planar, share: bool) -> tuple[list, list[dict]]:
-    """BURST plans submitted at once; their replies and the race events in order."""
-    s = app.supervisor(
+def _supervisor(share: bool):
+    return app.supervisor(
         SupervisorConfig(
             "planar-2link-spheres",
             workers=2,
@@ -26,8 +26,14 @@ def _burst(planar, share: bool) -> tuple[list, list[dict]]:
             roadmap_arm=None,
             seed=4,
             share_cores=share,
+            reachability=False,  # a trapped query runs to its deadline
         )
     )
+
+
+def _burst(planar, share: bool) -> tuple[list, list[dict]]:
+    """BURST plans submitted at once; their replies and the race events in order."""
+    s = _supervisor(share)
     events: list[dict] = []
     s.observe(events.append, events=("race_start", "race_end", "job_refill"))
     s.start(wait_ready=120)
@@ -41,14 +47,17 @@ def _burst(planar, share: bool) -> tuple[list, list[dict]]:
 
 
 def _spans(events: list[dict]) -> dict[int, dict]:
-    """Per race: where it started and ended in the event order, and the workers it used."""
+    """Per race: where it started and ended in the event order, the workers it started on,
+    and every worker it held with the event from which it held it (its start or a refill)."""
     spans: dict[int, dict] = {}
     for k, ev in enumerate(events):
         kind, rid = ev["event"], ev.get("race")
         if kind == "race_start":
-            spans[rid] = {"start": k, "end": None, "workers": {j["worker"] for j in ev["jobs"]}}
+            workers = {j["worker"] for j in ev["jobs"]}
+            spans[rid] = {"start": k, "end": None, "workers": workers, "held": {}}
+            spans[rid]["held"] = {w: k for w in workers}
         elif kind == "job_refill":
-            spans[rid]["workers"].add(ev["worker"])
+            spans[rid]["held"].setdefault(ev["worker"], k)
         elif kind == "race_end" and rid in spans:
             spans[rid]["end"] = k
     return spans
@@ -64,6 +73,15 @@ def _overlapping(spans: dict[int, dict]) -> list[tuple[int, int]]:
     ]
 
 
+def _shared_worker(spans: dict[int, dict], a: int, b: int) -> int | None:
+    """A worker both races held at the same time, if any."""
+    for w in spans[a]["held"].keys() & spans[b]["held"].keys():
+        a0, b0 = spans[a]["held"][w], spans[b]["held"][w]
+        if a0 < spans[b]["end"] and b0 < spans[a]["end"]:
+            return w
+    return None
+
+
 @pytest.mark.parametrize("share", [True, False], ids=["shared", "one-at-a-time"])
 def test_a_burst_of_plans_shares_the_cores_and_races_never_share_a_worker(planar, share):
     replies, events = _burst(planar, share)
@@ -77,7 +95,7 @@ def test_a_burst_of_plans_shares_the_cores_and_races_never_share_a_worker(planar
     assert len(first["workers"]) == 2  # it found the queue empty: every core
     pairs = _overlapping(spans)
     for a, b in pairs:
-        assert not spans[a]["workers"] & spans[b]["workers"], (a, b, spans)
+        assert _shared_worker(spans, a, b) is None, (a, b, spans)
     if share:
         # when the first race replies, four queries wait: the next two start side by side,
         # one core each
@@ -86,3 +104,44 @@ def test_a_burst_of_plans_shares_the_cores_and_races_never_share_a_worker(planar
     else:
         assert not pairs, spans
         assert all(len(s["workers"]) == 2 for s in spans.values()), spans
+
+
+def test_a_core_freed_once_nothing_waits_goes_to_the_open_race(planar):
+    """A burst of four: the first races alone on both cores; when it replies, the trapped
+    query (no path: it runs to its deadline) and the next get one core each, the last one
+    follows; once it has replied and nothing waits, its core goes to the trapped race as one
+    more job (a refill with no job of its own ended), so no core idles while it is open."""
+    s = _supervisor(True)
+    events: list[dict] = []
+    s.observe(events.append, events=("race_start", "race_end", "job_refill"))
+    s.start(wait_ready=120)
+    try:
+        s.update_scene(trap_mutations(planar, [planar.goal])).result(30)
+        easy = tuple(np.asarray(planar.start) + np.asarray([0.3, 0.2]))
+        start = tuple(planar.start)
+        futures = [
+            s.plan(PlanRequest(start, easy, 10_000, id="first")),
+            s.plan(PlanRequest(start, tuple(planar.goal), 3_000, id="trapped")),
+            s.plan(PlanRequest(start, easy, 10_000, id="second")),
+            s.plan(PlanRequest(start, easy, 10_000, id="third")),
+        ]
+        replies = {r.id: r for r in (f.result(60) for f in futures)}
+    finally:
+        s.close()
+    assert replies["trapped"].status == Status.TIMEOUT, replies["trapped"]
+    for k in ("first", "second", "third"):
+        assert replies[k].status == Status.SOLVED, replies[k].error
+    rid = next(e["race"] for e in events if e["event"] == "race_start" and e["id"] == "trapped")
+    start_ev = next(e for e in events if e["event"] == "race_start" and e["race"] == rid)
+    assert len(start_ev["jobs"]) == 1  # others waited: one core
+    first_worker = start_ev["jobs"][0]["worker"]
+    third_end = next(
+        k for k, e in enumerate(events) if e["event"] == "race_end" and e["id"] == "third"
+    )
+    widened = [
+        e
+        for e in events[third_end:]
+        if e["event"] == "job_refill" and e["race"] == rid and e["ended"] is None
+    ]
+    assert widened and widened[0]["worker"] != first_worker, events
+    assert len(replies["trapped"].tried) >= 2
