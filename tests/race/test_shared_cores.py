@@ -5,30 +5,41 @@ and a core freed once nothing waits goes to a race still open (step 7)."""
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 import pytest
 
-from metaplanner import app
 from metaplanner.planning.results import Status
-from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
+from metaplanner.race.supervisor import PlanRequest, Supervisor
 from tests.support.collisions import independent_collisions
 from tests.support.scenes import trap_mutations
+from tests.support.supervisors import trapping_supervisor
 
 BURST = 6
 
 
-def _supervisor(share: bool):
-    return app.supervisor(
-        SupervisorConfig(
-            "planar-2link-spheres",
-            workers=2,
-            policy="fixed:RRT-vis,RRT-cla",
-            roadmap_arm=None,
-            seed=4,
-            share_cores=share,
-            reachability=False,  # a trapped query runs to its deadline
-        )
-    )
+def _supervisor(share: bool) -> Supervisor:
+    return trapping_supervisor(seed=4, share_cores=share)
+
+
+def _at_once(s: Supervisor, requests: list[PlanRequest]) -> list:
+    """Submit the plans while the supervisor's thread is held by an event of its own, so they
+    arrive in one go, in order (not each after the previous one may have been answered);
+    their replies."""
+    holding, release = threading.Event(), threading.Event()
+
+    def hold() -> None:
+        holding.set()
+        release.wait(10)
+
+    holder = threading.Thread(target=lambda: s.call(hold).result(20))
+    holder.start()
+    assert holding.wait(10)
+    futures = [s.plan(r) for r in requests]
+    release.set()
+    holder.join(20)
+    return [f.result(60) for f in futures]
 
 
 def _burst(planar, share: bool) -> tuple[list, list[dict]]:
@@ -39,8 +50,7 @@ def _burst(planar, share: bool) -> tuple[list, list[dict]]:
     s.start(wait_ready=120)
     try:
         req = (tuple(planar.start), tuple(planar.goal), 10_000)
-        futures = [s.plan(PlanRequest(*req, id=f"q{i}")) for i in range(BURST)]
-        replies = [f.result(60) for f in futures]
+        replies = _at_once(s, [PlanRequest(*req, id=f"q{i}") for i in range(BURST)])
     finally:
         s.close()
     return replies, events
@@ -119,13 +129,13 @@ def test_a_core_freed_once_nothing_waits_goes_to_the_open_race(planar):
         s.update_scene(trap_mutations(planar, [planar.goal])).result(30)
         easy = tuple(np.asarray(planar.start) + np.asarray([0.3, 0.2]))
         start = tuple(planar.start)
-        futures = [
-            s.plan(PlanRequest(start, easy, 10_000, id="first")),
-            s.plan(PlanRequest(start, tuple(planar.goal), 3_000, id="trapped")),
-            s.plan(PlanRequest(start, easy, 10_000, id="second")),
-            s.plan(PlanRequest(start, easy, 10_000, id="third")),
+        burst = [
+            PlanRequest(start, easy, 10_000, id="first"),
+            PlanRequest(start, tuple(planar.goal), 3_000, id="trapped"),
+            PlanRequest(start, easy, 10_000, id="second"),
+            PlanRequest(start, easy, 10_000, id="third"),
         ]
-        replies = {r.id: r for r in (f.result(60) for f in futures)}
+        replies = {r.id: r for r in _at_once(s, burst)}
     finally:
         s.close()
     assert replies["trapped"].status == Status.TIMEOUT, replies["trapped"]

@@ -11,26 +11,17 @@ import threading
 
 import pytest
 
-from metaplanner import app
 from metaplanner.model.scene import Mutation, MutationOp
 from metaplanner.planning.results import Status
-from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
+from metaplanner.race.supervisor import PlanRequest, Supervisor
 from tests.support.scenes import trap_mutations
+from tests.support.supervisors import trapping_supervisor
 
 DEADLINE_MS = 4000.0
 
 
-def _supervisor(restart_stale_s: float):
-    return app.supervisor(
-        SupervisorConfig(
-            "planar-2link-spheres",
-            workers=2,
-            policy="fixed:RRT-vis,RRT-cla",
-            roadmap_arm=None,
-            reachability=False,
-            restart_stale_s=restart_stale_s,
-        )
-    )
+def _supervisor(restart_stale_s: float) -> Supervisor:
+    return trapping_supervisor(restart_stale_s=restart_stale_s)
 
 
 def _race_while_the_trap_goes(sup, planar) -> tuple:

@@ -19,6 +19,7 @@ from metaplanner.race import wire
 from metaplanner.race.supervisor import PlanRequest, Supervisor, SupervisorConfig
 from tests.support.collisions import independent_collisions
 from tests.support.scenes import trapped_scene
+from tests.support.supervisors import trapping_supervisor
 from tests.support.waits import until as _wait
 
 
@@ -139,23 +140,8 @@ def test_a_plan_while_every_worker_is_respawning_waits_for_one(planar, tmp_path,
         assert independent_collisions(planar.robot, s.scene, np.asarray(rep.path)) == []
 
 
-def _trapping(policy: str, seed: int) -> Supervisor:
-    """Two workers on the planar scenario, without the reachability grid: a trapped race runs
-    to its deadline."""
-    return app.supervisor(
-        SupervisorConfig(
-            "planar-2link-spheres",
-            workers=2,
-            policy=policy,
-            roadmap_arm=None,
-            seed=seed,
-            reachability=False,
-        )
-    )
-
-
 def test_worker_killed_mid_race_is_respawned_and_the_query_answered(planar):
-    s = _trapping("fixed:RRT-cla,RRT-cla", seed=2)
+    s = trapping_supervisor("fixed:RRT-cla,RRT-cla", seed=2)
     events: list[dict] = []
     s.observe(events.append)
     with s:
@@ -191,7 +177,7 @@ def test_worker_killed_mid_race_is_respawned_and_the_query_answered(planar):
 
 
 def test_scene_update_reaches_the_workers(planar):
-    s = _trapping("fixed:BiRRT-vis,RRT-vis", seed=3)
+    s = trapping_supervisor("fixed:BiRRT-vis,RRT-vis", seed=3)
     with s:
         trap = trapped_scene(planar)
         extra = [o for o in trap.obstacles() if o.id.startswith("trap")]
@@ -315,7 +301,7 @@ def test_a_stopped_worker_never_holds_the_supervisor_and_catches_up_in_order(pla
     """A worker that does not read its pipe (SIGSTOP) while megabytes of scene updates are
     sent to it: every update is acknowledged and plans are answered by the other worker
     meanwhile; once continued, the stopped worker has every update, in order."""
-    s = _trapping("fixed:RRT-cla,RRT-cla", seed=4)
+    s = trapping_supervisor("fixed:RRT-cla,RRT-cla", seed=4)
     with s:
         stopped = s.worker_pids()[0]
         os.kill(stopped, signal.SIGSTOP)
