@@ -162,6 +162,12 @@ ROADMAP_GROW_SAMPLES = 64
 #: Background growth stops at this many vertices: beyond it queries get slower (neighbour
 #: search, graph search) faster than they get more reliable on the paper's scenes.
 ROADMAP_MAX_VERTICES = 3_000
+#: Queries a ready roadmap is expected to serve while its scene has not changed yet (no
+#: change seen to average over): a daemon serving one scene runs for thousands of queries.
+ROADMAP_HORIZON_QUERIES = 256
+#: Weight of the newest period in the roadmap outlook's moving averages (growth that readied
+#: the map, queries per scene version; race/roadmap_outlook.py).
+ROADMAP_OUTLOOK_WEIGHT = 0.3
 #: Ranges the PRM tuner may move the roadmap's parameters in: initial states and neighbours
 #: as the paper's tables use them (tens to thousands of states, 3-30 neighbours); the
 #: connection distance within a factor of its configured value each way.

@@ -52,6 +52,9 @@ class AdaptiveConfig:
         solved beside the untried ones, and no core grows the roadmap (every P compared is
         then the optimistic prior's); False = the untried arms first, on every core (the
         behaviour before, for comparison).
+    grow_outlook: True (default) = a core grows the roadmap only when the map will be ready
+        in time to save more than the growth costs (the request's outlook, `_growth_pays`);
+        False = the P rules alone (the behaviour before, for comparison).
     """
 
     explore_every: int = 25
@@ -63,6 +66,7 @@ class AdaptiveConfig:
     max_enumerated: int = 256
     query_aware: bool = False
     cautious_start: bool = True
+    grow_outlook: bool = True
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -141,7 +145,11 @@ class AdaptivePolicy(PolicyBase):
     P_full the best P on all cores,
     P_minus on one core fewer and P_ready the best P on one core fewer plus a roadmap query,
     one core grows the roadmap iff P_full - P_minus <= grow_loss, or
-    roadmap_payoff * (P_ready - P_full) >= P_full - P_minus.
+    roadmap_payoff * (P_ready - P_full) >= P_full - P_minus; and, when the request says how
+    much growth the map still needs and how many queries it would then serve before the scene
+    changes, iff the time the ready map saves over those queries is at least the time the
+    growth costs the races until then (`_growth_pays`; with deadlines far beyond the arms'
+    times every P is about 1 and the P rule alone grew the map in every race).
     `last_decision` (plain data) holds the jobs, `predicted_p_deadline`, `expected_ms`.
     """
 
@@ -185,7 +193,11 @@ class AdaptivePolicy(PolicyBase):
                 p_ready = float(look.score(with_query)[0][0])
                 loss, gain = best.p - minus.p, p_ready - best.p
                 grow = loss <= cfg.grow_loss or cfg.roadmap_payoff * gain >= loss
-                decision.update(roadmap_grow=grow, grow_loss=loss, ready_gain=gain)
+                decision.update(grow_loss=loss, ready_gain=gain)
+                if grow and cfg.grow_outlook:
+                    t_ready = float(look.score(with_query)[1][0])
+                    grow = _growth_pays(req, best.expected_ms, minus.expected_ms, t_ready, decision)
+                decision.update(roadmap_grow=grow)
                 if grow:
                     best = minus
         jobs = _jobs(best.counts, cands)
@@ -384,6 +396,31 @@ def _counts(jobs: Sequence[Job], cands: Sequence[Job]) -> np.ndarray:
         if j.kind != "roadmap_grow":
             c[0, cands.index(j)] += 1
     return c
+
+
+def _growth_pays(
+    req: AllocationRequest,
+    t_full: float,
+    t_minus: float,
+    t_ready: float,
+    decision: dict[str, object],
+) -> bool:
+    """Whether a core's growth saves more time than it costs (race/roadmap_outlook.py): the
+    map needs R = remaining / t_minus more races of growth (each grows about as long as it
+    lasts), each answering t_minus - t_full later; then it serves the L - R queries left
+    before the scene changes, each t_full - t_ready sooner. Without the outlook: yes."""
+    remaining, left = req.roadmap_remaining_ms, req.scene_queries_left
+    if remaining is None or left is None:
+        return True
+    races = remaining / max(t_minus, 1e-3)
+    lost, saved = t_minus - t_full, t_full - t_ready
+    decision.update(
+        races_to_ready=round(races, 2),
+        queries_left=left,
+        grow_time_loss_ms=round(lost, 3),
+        ready_time_gain_ms=round(saved, 3),
+    )
+    return left > races and (left - races) * saved >= races * lost
 
 
 def _jobs(counts: Sequence[int], cands: Sequence[Job]) -> list[Job]:

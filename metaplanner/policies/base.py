@@ -82,6 +82,10 @@ class AllocationRequest:
         (e.g. "scenario@scene-configuration", then "scenario"): every sample is recorded in
         each of them too, and the estimates shrink toward them while `context` holds little
         evidence (see estimation_contexts).
+    roadmap_remaining_ms: growth [ms] the roadmap still needs until it is ready, and
+    scene_queries_left: queries it would serve before the scene next changes (both from
+        race/roadmap_outlook.py, for a roadmap that is not ready); None: not known, a policy
+        decides without them.
     """
 
     cores: int
@@ -92,6 +96,8 @@ class AllocationRequest:
     roadmap_ready: bool = False
     regimes: tuple[tuple[str, float], ...] = ()
     fallbacks: tuple[str, ...] = ()
+    roadmap_remaining_ms: float | None = None
+    scene_queries_left: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.cores, bool) or not isinstance(self.cores, int) or self.cores < 1:
@@ -108,6 +114,10 @@ class AllocationRequest:
         object.__setattr__(self, "fallbacks", tuple(str(c) for c in self.fallbacks))
         if self.context in self.fallbacks or len(set(self.fallbacks)) != len(self.fallbacks):
             raise ValueError("fallbacks must be distinct from each other and the context")
+        for n in ("roadmap_remaining_ms", "scene_queries_left"):
+            v = getattr(self, n)
+            if v is not None and not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"{n} must be finite and >= 0 (or None), got {v!r}")
         object.__setattr__(self, "regimes", tuple((str(c), float(w)) for c, w in self.regimes))
         for c, w in self.regimes:
             if not (math.isfinite(w) and w > 0):

@@ -29,6 +29,7 @@ from metaplanner.policies.base import Job
 from metaplanner.policies.prm_tuner import PrmTuner, QueryOutcome
 from metaplanner.race import wire
 from metaplanner.race.events import Observers
+from metaplanner.race.roadmap_outlook import RoadmapOutlook
 from metaplanner.race.slots import ROADMAP_SLOT, JobRun, Slots
 from metaplanner.race.wire import ROADMAP_NOT_READY
 
@@ -60,6 +61,7 @@ class Background:
         self.stale_reports = 0
         self.chunk_ms, self.samples, self.max_vertices = chunk_ms, samples, max_vertices
         self._slots, self._obs, self._rng = slots, observers, rng
+        self.outlook = RoadmapOutlook(chunk_ms)
         self.tuner: PrmTuner | None = None
         if arm and tune:
             self.tuner = _make_tuner(registry.get(arm).params(self.params).as_dict())
@@ -115,14 +117,18 @@ class Background:
             self.stale_reports += 1
         info["stale_reports"] = self.stale_reports
         self.info = info
+        growth_ms = result.worker_ms if result.kind == "roadmap_grow" else 0.0
+        self.outlook.reported(growth_ms, info["ready"])
 
     def scene_changed(self, version: int) -> None:
         self.scene_version = version
         if self.arm:
             self.info = {**self.info, "ready": False}  # until its repair reports
+            self.outlook.scene_changed()
 
     def worker_lost(self) -> None:
         self.info = dict(_EMPTY)
+        self.outlook.worker_lost()
 
     def observe_query(self, status: Status, query_ms: float, message: str = "") -> None:
         """A roadmap query of a race ended (not cancelled): the tuner may retune. Connected:
@@ -162,6 +168,7 @@ class Background:
             "roadmap": dict(self.info),
             "prm_params": dict(self.params),
             "prm_tuning": [c.as_dict() for c in self.tuner.history] if self.tuner else [],
+            "roadmap_outlook": self.outlook.snapshot() if self.arm else None,
         }
 
 

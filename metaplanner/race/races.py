@@ -346,7 +346,10 @@ class Races:
         slots = self._cores_for_next()
         roadmap = self._bg.arm if ROADMAP_SLOT in slots else None
         ready = self._bg.ready and roadmap is not None
-        key = (len(slots), float(req.deadline_ms), roadmap, ready, context, fallbacks)
+        self._bg.outlook.query()
+        # what growth would still cost and serve, for a policy deciding whether to grow
+        outlook = self._bg.outlook.request() if roadmap and not ready else (None, None)
+        key = (len(slots), float(req.deadline_ms), roadmap, ready, context, fallbacks, *outlook)
         alloc = self._requests.get(key) or self._new_request(*key)
         race = Race(next(self._rids), req, fut, submitted, now, w.deadline, alloc, policy)
         race.slots = slots
@@ -427,12 +430,23 @@ class Races:
         ready: bool,
         context: str,
         fallbacks: tuple[str, ...],
+        remaining_ms: float | None,
+        queries_left: float | None,
     ) -> AllocationRequest:
         """What the policy is told: one (validated, hashable) object per distinct request."""
         alloc = AllocationRequest(
-            cores, deadline_ms, self.arms, context, roadmap, ready, fallbacks=fallbacks
+            cores,
+            deadline_ms,
+            self.arms,
+            context,
+            roadmap,
+            ready,
+            fallbacks=fallbacks,
+            roadmap_remaining_ms=remaining_ms,
+            scene_queries_left=queries_left,
         )
-        self._requests[(cores, deadline_ms, roadmap, ready, context, fallbacks)] = alloc
+        key = (cores, deadline_ms, roadmap, ready, context, fallbacks, remaining_ms, queries_left)
+        self._requests[key] = alloc
         while len(self._requests) > RACE_MAX_REQUESTS:  # per-query deadlines must not grow it
             self._requests.pop(next(iter(self._requests)))
         return alloc

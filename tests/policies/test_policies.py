@@ -273,6 +273,42 @@ def test_adaptive_keeps_both_cores_solving_when_the_query_needs_them():
     assert all(a == ("A", "roadmap_grow(PRM-vis)") for a in allocs)
 
 
+def test_adaptive_grows_the_roadmap_only_when_it_will_be_ready_in_time_to_pay():
+    """Every P is 1 with a deadline far beyond the arm's times: the P rule alone would grow
+    the map in every race. Time decides: a map that needs 400 ms more of growth (about 40
+    races of this arm) is not ready before the scene changes in 8 queries, and the races
+    that grew it would all be slower; with 256 queries to serve, it pays."""
+    stats = TimeToSolutionStats()
+    rng = np.random.default_rng(17)
+    for _ in range(30):
+        stats.record("A", "c", float(rng.lognormal(math.log(10.0), 0.5)), False)
+        stats.record("PRM-vis/query", "c", float(rng.lognormal(math.log(2.0), 0.3)), False)
+    pol = AdaptivePolicy(AdaptiveConfig(explore_every=0))
+
+    def grows(remaining: float | None, left: float | None) -> int:
+        req = AllocationRequest(
+            2, 1000.0, ("A",), "c", "PRM-vis", False,
+            roadmap_remaining_ms=remaining, scene_queries_left=left,
+        )  # fmt: skip
+        return sum(
+            "roadmap_grow(PRM-vis)" in names(pol.allocate(req, stats, rng)) for _ in range(20)
+        )
+
+    assert grows(None, None) == 20  # no outlook: the P rule alone
+    assert grows(400.0, 256.0) == 20
+    assert grows(400.0, 8.0) == 0
+    blind = AdaptivePolicy(AdaptiveConfig(explore_every=0, grow_outlook=False))
+    req = AllocationRequest(
+        2, 1000.0, ("A",), "c", "PRM-vis", False, roadmap_remaining_ms=400.0, scene_queries_left=8.0
+    )
+    assert "roadmap_grow(PRM-vis)" in names(blind.allocate(req, stats, rng))
+    assert grows(0.0, 1.0) == 20  # ready at once: even one query pays
+    assert pol.last_decision["roadmap_grow"] is True
+    assert pol.last_decision["races_to_ready"] == 0
+    with pytest.raises(ValueError, match="scene_queries_left"):
+        AllocationRequest(2, 10.0, ("A",), "c", "PRM-vis", scene_queries_left=float("nan"))
+
+
 @pytest.mark.parametrize("cores", [1, 2, 3, 4])
 def test_adaptive_returns_exactly_cores_jobs(cores):
     rng = np.random.default_rng(16)

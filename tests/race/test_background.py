@@ -48,3 +48,44 @@ def test_a_report_from_before_the_scene_change_does_not_make_the_roadmap_ready()
     assert not bg.ready
     bg.report(_report(3))
     assert bg.ready and bg.info["scene_version"] == 3
+
+
+def _grown(version: int, ms: float, ready: bool) -> wire.Result:
+    info = wire.RoadmapInfo(vertices=50, edges=120, components=1, ready=ready)
+    return wire.Result(
+        job="g",
+        kind="roadmap_grow",
+        status=Status.SOLVED if ready else Status.TIMEOUT,
+        scene_version=version,
+        roadmap=info,
+        worker_ms=ms,
+    )
+
+
+def test_the_outlook_measures_the_growth_that_readied_the_map_build_and_repair_apart():
+    bg = _background()
+    out = bg.outlook
+    assert out.remaining_ms() == 50.0  # a build never measured: one growth job's budget
+    assert out.queries_left() == 256  # no scene change seen yet
+    bg.report(_grown(0, 120.0, ready=False))
+    assert out.remaining_ms() == 120.0  # it outlasted its estimate: as much again
+    bg.report(_grown(0, 80.0, ready=True))
+    assert out.remaining_ms() == 0.0
+    for _ in range(10):
+        out.query()
+    bg.scene_changed(1)
+    assert not bg.ready
+    assert out.queries_left() == 10  # ten queries per scene version so far
+    assert out.remaining_ms() == 0.0  # a repair never measured is assumed cheap
+    out.query()
+    out.query()
+    assert out.queries_left() == 8
+    bg.report(_grown(1, 30.0, ready=True))  # the repair took 30 ms of growth
+    bg.scene_changed(2)
+    assert out.remaining_ms() == 30.0
+    bg.report(_grown(0, 10.0, ready=True))  # stale: from before the change, not ready
+    assert not bg.ready and out.remaining_ms() == 20.0
+    assert out.request() == (32.0, 4.0)  # rounded up and down to powers of two
+    assert bg.snapshot()["roadmap_outlook"]["took_ms"] == {"build": 200.0, "repair": 30.0}
+    bg.worker_lost()  # a new worker builds from empty: the build's measure applies
+    assert out.remaining_ms() == 200.0
