@@ -102,6 +102,8 @@ class ReadQueries:
                 "overrides": snap["prm_params"],
                 "roadmap": {k: v for k, v in snap["roadmap"].items() if k != "params"},
                 "tuning": snap["prm_tuning"],
+                # what growth in race time would still cost and serve (race/roadmap_outlook.py)
+                "outlook": snap.get("roadmap_outlook"),
             },
             workers=snap["workers"],
             counters=self._counters.snapshot(self._triggers.dropped),

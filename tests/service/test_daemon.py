@@ -577,6 +577,9 @@ def test_stats_have_arms_allocation_prm_and_counters(client: PlannerClient):
     assert st.arms["contexts"]["planar-2link-spheres"]  # per-arm statistics from the races so far
     assert st.allocation["jobs"] and {"arm", "worker"} <= set(st.allocation["jobs"][0])
     assert "roadmap" in st.prm and "params" in st.prm and len(st.workers) == 2
+    outlook = st.prm["outlook"]  # the roadmap's growth outlook, measured by this daemon
+    assert outlook["queries_left"] >= 1 and outlook["remaining_ms"] >= 0
+    assert {"stage", "took_ms"} <= set(outlook)
     c = st.counters
     assert c["queries"] == c["replies"] + 1  # this stats query is the one in flight
     assert c["errors"] >= 1 and c["invalid_messages"] >= 1 and "dropped_triggers" in c
