@@ -55,6 +55,9 @@ class AdaptiveConfig:
     grow_outlook: True (default) = a core grows the roadmap only when the map will be ready
         in time to save more than the growth costs (the request's outlook, `_growth_pays`);
         False = the P rules alone (the behaviour before, for comparison).
+    explore_weight: the optimistic prior atom's weight in the posterior draws (None: the
+        statistics' prior_weight, one pseudo-sample): how strongly an arm whose evidence has
+        aged is drawn as if it solved at once, beside the `explore_every` floor.
     """
 
     explore_every: int = 25
@@ -67,6 +70,7 @@ class AdaptiveConfig:
     query_aware: bool = False
     cautious_start: bool = True
     grow_outlook: bool = True
+    explore_weight: float | None = None
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -75,6 +79,9 @@ class AdaptiveConfig:
             v = getattr(self, n)
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{n} must be finite and >= 0, got {v!r}")
+        w = self.explore_weight
+        if w is not None and not (math.isfinite(w) and w > 0):
+            raise ValueError(f"explore_weight must be finite and > 0, got {w!r}")
         if not 1 <= self.draws <= 1000:
             raise ValueError(f"draws must be in [1, 1000], got {self.draws!r}")
         if self.max_enumerated < 1:
@@ -274,7 +281,10 @@ class AdaptivePolicy(PolicyBase):
         draw_rng = rng if self.config.thompson else None
         ctxs = self._contexts(req, stats)
         nested = bool(req.fallbacks) and not req.regimes
-        return outlook(stats, keys, ctxs, req.deadline_ms, self.config.draws, draw_rng, nested)
+        cfg = self.config
+        return outlook(
+            stats, keys, ctxs, req.deadline_ms, cfg.draws, draw_rng, nested, cfg.explore_weight
+        )
 
     def _contexts(
         self, req: AllocationRequest, stats: TimeToSolutionStats

@@ -82,6 +82,7 @@ def outlook(
     draws: int,
     rng: np.random.Generator | None,
     nested: bool = False,
+    prior_weight: float | None = None,
 ) -> Outlook:
     """`draws` joint draws of the candidates' curves, split over the contexts by weight (at
     least one each). rng None: the point estimates, one draw per context (no uncertainty).
@@ -90,7 +91,8 @@ def outlook(
     context that has some (its best knowledge there), not from the optimistic prior, which
     would make every new configuration re-explore every arm; the broadest context keeps the
     prior (exploration as before). Without it the contexts are alternative regimes, each on
-    its own evidence."""
+    its own evidence. prior_weight: the optimistic prior atom's weight in the draws (None: the
+    statistics' own)."""
     grid = time_grid(deadline_ms)
     blocks, weights = [], []
     names = [c for c, _ in contexts]
@@ -110,7 +112,7 @@ def outlook(
             n = max(1, round(draws * w))
             block = np.stack(
                 [
-                    stats.draw_survival_grid(k, c, grid, n, rng)
+                    stats.draw_survival_grid(k, c, grid, n, rng, prior_weight)
                     for k, c in zip(keys, where, strict=True)
                 ],
                 1,

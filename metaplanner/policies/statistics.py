@@ -339,11 +339,18 @@ class TimeToSolutionStats:
         return kaplan_meier(d, c, w)
 
     def draw_survival_grid(
-        self, arm: str, context: str, grid: np.ndarray, n: int, rng: np.random.Generator
+        self,
+        arm: str,
+        context: str,
+        grid: np.ndarray,
+        n: int,
+        rng: np.random.Generator,
+        prior_weight: float | None = None,
     ) -> np.ndarray:
         """`n` posterior draws of S on `grid` at once (n, len(grid)): the same Dirichlet-
         weighted KM as `draw_curve`, vectorised over the draws (the hedging objective needs
-        dozens of draws of every arm per decision)."""
+        dozens of draws of every arm per decision). prior_weight: the prior atom's weight for
+        these draws (a policy's exploration; None: the configured one)."""
         s = self._series.get((arm, context))
         cfg = self.config
         grid = np.asarray(grid, dtype=float)
@@ -352,7 +359,8 @@ class TimeToSolutionStats:
         d0, c0, _ = self._arrays(s)
         d = np.append(d0, cfg.prior_ms)
         c = np.append(c0, False)
-        alpha = np.append(self.weights(arm, context), cfg.prior_weight)
+        atom = cfg.prior_weight if prior_weight is None else prior_weight
+        alpha = np.append(self.weights(arm, context), atom)
         order = np.argsort(d, kind="stable")
         d, c, alpha = d[order], c[order], alpha[order]
         w = rng.gamma(np.broadcast_to(alpha, (n, alpha.size)))

@@ -309,6 +309,28 @@ def test_adaptive_grows_the_roadmap_only_when_it_will_be_ready_in_time_to_pay():
         AllocationRequest(2, 10.0, ("A",), "c", "PRM-vis", scene_queries_left=float("nan"))
 
 
+def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant():
+    """B has 8 samples aged by 120 newer ones of A: its evidence weighs less than the prior
+    atom, so by default it is drawn as if it solved at once and races on both cores; a
+    lighter atom keeps A, the arm the evidence backs, on a core."""
+    rng = np.random.default_rng(3)
+    stats = TimeToSolutionStats()
+    for _ in range(8):
+        stats.record("B", "c", float(rng.lognormal(math.log(12.0), 0.5)), False)
+    for _ in range(120):
+        stats.record("A", "c", float(rng.lognormal(math.log(10.0), 0.5)), False)
+    req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
+
+    def with_a(weight: float | None) -> int:
+        pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, explore_weight=weight))
+        return sum("A" in names(pol.allocate(req, stats, rng)) for _ in range(50))
+
+    assert with_a(None) <= 10
+    assert with_a(0.05) >= 45
+    with pytest.raises(ValueError, match="explore_weight"):
+        AdaptiveConfig.parse("explore_weight=0")
+
+
 @pytest.mark.parametrize("cores", [1, 2, 3, 4])
 def test_adaptive_returns_exactly_cores_jobs(cores):
     rng = np.random.default_rng(16)
