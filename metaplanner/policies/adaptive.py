@@ -55,9 +55,14 @@ class AdaptiveConfig:
     grow_outlook: True (default) = a core grows the roadmap only when the map will be ready
         in time to save more than the growth costs (the request's outlook, `_growth_pays`);
         False = the P rules alone (the behaviour before, for comparison).
-    explore_weight: the optimistic prior atom's weight in the posterior draws (None: the
-        statistics' prior_weight, one pseudo-sample): how strongly an arm whose evidence has
-        aged is drawn as if it solved at once, beside the `explore_every` floor.
+    explore_weight: the optimistic prior atom's weight in the posterior draws, in samples:
+        how strongly an arm whose evidence has aged is drawn as if it solved at once, beside
+        the `explore_every` floor. 0.25 (default) against the statistics' one pseudo-sample:
+        race-bench, the random and switching streams of dfl-door-narrow, scara-door,
+        scara-door-many and vishard10-two-walls, 100 queries, seeds 6-8: p95 (or p50 where
+        p95 is the deadline) lower on 7 of 8 scenario-stream pairs in 2 or 3 of the 3 seeds,
+        about the same on vishard10's random stream; with 1.0 an arm aged below one sample
+        raced on both cores and the one the evidence backed on neither.
     """
 
     explore_every: int = 25
@@ -70,7 +75,7 @@ class AdaptiveConfig:
     query_aware: bool = False
     cautious_start: bool = True
     grow_outlook: bool = True
-    explore_weight: float | None = None
+    explore_weight: float = 0.25
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -80,7 +85,7 @@ class AdaptiveConfig:
             if not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{n} must be finite and >= 0, got {v!r}")
         w = self.explore_weight
-        if w is not None and not (math.isfinite(w) and w > 0):
+        if not (math.isfinite(w) and w > 0):
             raise ValueError(f"explore_weight must be finite and > 0, got {w!r}")
         if not 1 <= self.draws <= 1000:
             raise ValueError(f"draws must be in [1, 1000], got {self.draws!r}")

@@ -168,12 +168,13 @@ def test_adaptive_converges_to_the_best_allocation_and_keeps_exploring():
     assert sum("A" in x for x in last) >= 70
     assert Counter(last).most_common(1)[0][0] == ("A", "A")
     assert sum(x == ("A", "A") for x in last) >= 55
-    # every arm is still run now and then, never starved longer than the floor
+    # every arm is still run now and then, never starved longer than the floor (25 queries,
+    # one forced arm per query: two arms stale at once, the second waits one query more)
     runs = Counter(j.arm for jobs in race.history for j in jobs)
     assert min(runs.values()) >= 10, runs
     for arm in "ABC":
         idx = [i for i, jobs in enumerate(race.history) if any(j.arm == arm for j in jobs)]
-        assert max(np.diff([0, *idx, len(race.history) - 1])) <= 26, arm
+        assert max(np.diff([0, *idx, len(race.history) - 1])) <= 27, arm
 
 
 def test_adaptive_beats_a_fixed_bad_choice_and_round_robin():
@@ -311,8 +312,8 @@ def test_adaptive_grows_the_roadmap_only_when_it_will_be_ready_in_time_to_pay():
 
 def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant():
     """B has 8 samples aged by 120 newer ones of A: its evidence weighs less than the prior
-    atom, so by default it is drawn as if it solved at once and races on both cores; a
-    lighter atom keeps A, the arm the evidence backs, on a core."""
+    atom of one pseudo-sample, so it is drawn as if it solved at once and races on both cores;
+    a lighter atom keeps A, the arm the evidence backs, on a core."""
     rng = np.random.default_rng(3)
     stats = TimeToSolutionStats()
     for _ in range(8):
@@ -321,11 +322,11 @@ def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant(
         stats.record("A", "c", float(rng.lognormal(math.log(10.0), 0.5)), False)
     req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
 
-    def with_a(weight: float | None) -> int:
+    def with_a(weight: float) -> int:
         pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, explore_weight=weight))
         return sum("A" in names(pol.allocate(req, stats, rng)) for _ in range(50))
 
-    assert with_a(None) <= 10
+    assert with_a(1.0) <= 10
     assert with_a(0.05) >= 45
     with pytest.raises(ValueError, match="explore_weight"):
         AdaptiveConfig.parse("explore_weight=0")
