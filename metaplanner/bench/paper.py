@@ -19,11 +19,16 @@ from metaplanner.errors import MetaplannerError
 
 #: The issue's speed target: every row at least this many times faster than the paper's mean.
 TARGET_SPEEDUP = 5.0
-#: The issue's best-arm targets: scenario -> (statistic, limit [ms]). Reported, never asserted.
-BEST_ARM_TARGETS: dict[str, tuple[str, float]] = {
-    "scara-door-many": ("p95", 10.0),
-    "dfl-door-many": ("p95", 10.0),
-    "vishard10-two-walls": ("median", 100.0),
+#: The speed issue's best-arm targets: scenario -> (statistic, limit [ms]) pairs. Reported,
+#: never asserted.
+BEST_ARM_TARGETS: dict[str, tuple[tuple[str, float], ...]] = {
+    "scara-door-many": (("median", 3.0), ("p95", 10.0)),
+    "dfl-door-many": (("median", 3.0), ("p95", 10.0)),
+    "scara-door": (("p95", 5.0),),
+    "dfl-door-narrow": (("p95", 5.0),),
+    "dfl-door-very-narrow": (("p95", 5.0),),
+    "vishard10-two-walls": (("median", 50.0),),
+    "vishard10-three-walls": (("median", 300.0),),
 }
 #: The paper's figures (the product's own copy), keyed by the [bench] table's `paper_table`.
 PAPER_TABLES_FILE = "tables/sampp_tables.json"
@@ -121,23 +126,25 @@ def compare_row(row: RowStats, paper: PaperFigures) -> dict[str, Any]:
     }
 
 
-def best_arm_target(scenario: str, rows: Sequence[RowStats]) -> dict[str, Any] | None:
-    """The issue's best-arm target for a scenario, if it has one: among the rows that answer a
-    query (solve and Q rows) and solved every run, the lowest value of the statistic."""
-    target = BEST_ARM_TARGETS.get(scenario)
-    if target is None:
-        return None
-    stat, limit = target
+def best_arm_targets(scenario: str, rows: Sequence[RowStats]) -> list[dict[str, Any]]:
+    """The issue's best-arm targets for a scenario (none for most): for each, among the rows
+    that answer a query (solve and Q rows) and solved every run, the lowest value of the
+    statistic."""
     full = [r for r in rows if r.stage in (STAGE_SOLVE, STAGE_Q) and r.solved == r.runs]
-    best = min(full, key=lambda r: r.duration_ms[stat], default=None)
-    value = best.duration_ms[stat] if best is not None else None
-    return {
-        "statistic": stat,
-        "limit_ms": limit,
-        "best": best.label if best is not None else None,
-        "value_ms": value,
-        "met": value is not None and value <= limit,
-    }
+    out = []
+    for stat, limit in BEST_ARM_TARGETS.get(scenario, ()):
+        best = min(full, key=lambda r: r.duration_ms[stat], default=None)
+        value = best.duration_ms[stat] if best is not None else None
+        out.append(
+            {
+                "statistic": stat,
+                "limit_ms": limit,
+                "best": best.label if best is not None else None,
+                "value_ms": value,
+                "met": value is not None and value <= limit,
+            }
+        )
+    return out
 
 
 def format_comparison(result: BenchResult, paper: PaperFigures) -> str:
@@ -177,8 +184,7 @@ def format_comparison(result: BenchResult, paper: PaperFigures) -> str:
         lines.append(
             f"{r.label:<14} {f'{r.solved}/{r.runs}':>7} |{ours} |{theirs} |{speed} | {length}"
         )
-    t = best_arm_target(h.scenario, result.rows)
-    if t is not None:
+    for t in best_arm_targets(h.scenario, result.rows):
         val = "none solved every run" if t["value_ms"] is None else f"{t['value_ms']:.2f} ms"
         lines.append(
             f"target: best arm's {t['statistic']} <= {t['limit_ms']:g} ms: {t['best'] or '-'} "
@@ -194,9 +200,9 @@ def comparison_json(result: BenchResult, paper: PaperFigures) -> dict[str, Any]:
     for c in d["paper"]:
         if c["speedup"] is not None and math.isinf(c["speedup"]):
             c["speedup"] = None
-    t = best_arm_target(result.header.scenario, result.rows)
-    if t is not None:
-        d["target"] = t
+    targets = best_arm_targets(result.header.scenario, result.rows)
+    if targets:
+        d["targets"] = targets
     return d
 
 
@@ -235,8 +241,7 @@ def suite_summary(docs: Sequence[dict[str, Any]]) -> str:
         0, f"rows at least {TARGET_SPEEDUP:g}x faster than the paper's mean: {met} of {total}"
     )
     for d in docs:
-        t = d.get("target")
-        if t is not None:
+        for t in d.get("targets", ()):
             val = "-" if t["value_ms"] is None else f"{t['value_ms']:.2f} ms"
             lines.append(
                 f"{d['scenario']}: best arm's {t['statistic']} <= {t['limit_ms']:g} ms: "

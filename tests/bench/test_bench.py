@@ -15,7 +15,7 @@ import pytest
 
 from metaplanner import app
 from metaplanner.bench.ompl_log import OMPL_STATUS_INDEX, OMPL_STATUS_NAMES, ompl_log_text
-from metaplanner.bench.paper import best_arm_target, compare_row, format_comparison, paper_figures
+from metaplanner.bench.paper import best_arm_targets, compare_row, format_comparison, paper_figures
 from metaplanner.bench.records import (
     STAGE_P,
     STAGE_Q,
@@ -369,9 +369,11 @@ def test_best_arm_target_is_reported_over_complete_query_rows():
         row("PRM-vis", STAGE_Q, 8.0),
         row("RRT-cla", STAGE_SOLVE, 2.0, solved=19),
     ]
-    t = best_arm_target("scara-door-many", rows)
-    assert t["best"] == "PRM-vis-Q" and t["met"] and t["value_ms"] == 8.0
-    assert best_arm_target("planar-2link-spheres", rows) is None
+    median, p95 = best_arm_targets("scara-door-many", rows)  # the p50 <= 3, p95 <= 10
+    assert p95["best"] == "PRM-vis-Q" and p95["met"] and p95["value_ms"] == 8.0
+    assert median["statistic"] == "median" and median["limit_ms"] == 3.0
+    assert median["value_ms"] == 4.0 and not median["met"]  # RRT-cla's 1.0 is not complete
+    assert best_arm_targets("planar-2link-spheres", rows) == []
 
 
 # -- the command ------------------------------------------------------------------------------
