@@ -33,8 +33,10 @@ REPAIR_VERTICES = 2000
 
 # -- bench-scale -------------------------------------------------------------------------------
 
-#: Counts of added spheres (the issue's: 10 to 4,000).
-SCALE_COUNTS = "10,100,1000,4000"
+#: Counts of added spheres. The speed issue asked for 10 to 4,000; a scene holds at most
+#: MAX_SCENE_OBSTACLES (2,000, the API's bound), so the last count is what fits beside the
+#: largest built-in scene (scara-door-many: 400 obstacles).
+SCALE_COUNTS = "10,100,1000,1500"
 #: Arms solved at each count.
 SCALE_ARMS = ("RRT-vis",)
 #: Solves per arm and count.

@@ -1,4 +1,4 @@
-"""`metaplanner bench-scale SCENARIO --obstacles 10,100,1000,4000`: solve time and per-state
+"""`metaplanner bench-scale SCENARIO --obstacles 10,100,1000,1500`: solve time and per-state
 cost against the number of obstacles, the C-space's structure kept.
 
 The added obstacles are spheres (SPHERE_RADIUS) scattered, seeded, in a box around
@@ -29,6 +29,7 @@ import numpy as np
 from metaplanner import app
 from metaplanner.bench.stats import Summary
 from metaplanner.bench.workspace import COVER, RobotPoints
+from metaplanner.constants import MAX_SCENE_OBSTACLES
 from metaplanner.errors import MetaplannerError
 from metaplanner.model.geometry import Pose, Shape
 from metaplanner.model.scenario import Scenario
@@ -213,6 +214,13 @@ def bench_scale(
     if not counts or any(c < 0 for c in counts):
         raise MetaplannerError(f"--obstacles needs counts >= 0, got {list(counts)}")
     sc = app.scenario(scenario)
+    room = MAX_SCENE_OBSTACLES - len(sc.obstacles)
+    if max(counts) > room:
+        raise MetaplannerError(
+            f"--obstacles {max(counts)}: a scene holds at most {MAX_SCENE_OBSTACLES} obstacles "
+            f"(MAX_SCENE_OBSTACLES) and {sc.name} has {len(sc.obstacles)}, so at most {room} "
+            "can be added"
+        )
     budget = bench_budget_ms(sc, budget_ms)
     specs = [app.registry().get(a) for a in arms]
     base = app.world_for(sc)

@@ -69,6 +69,7 @@ def test_the_command_prints_and_writes_each_count(tmp_path, capsys):
         (["--obstacles", "-3"], "--obstacles expects counts >= 0"),
         (["--runs", "0"], "--runs must be >= 1"),
         (["--planner", "RRT-nope"], "unknown arm"),
+        (["--obstacles", "10,1998"], "so at most 1997 can be added"),  # 3 in the scene
     ],
 )
 def test_bad_arguments_are_refused(argv, message, capsys):
