@@ -63,6 +63,9 @@ class AdaptiveConfig:
         p95 is the deadline) lower on 7 of 8 scenario-stream pairs in 2 or 3 of the 3 seeds,
         about the same on vishard10's random stream; with 1.0 an arm aged below one sample
         raced on both cores and the one the evidence backed on neither.
+    hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
+        own observed hazard; False (default) = flat to the deadline (an arm whose longest
+        run was censored at an incumbent's fast time reads as never solving after it).
     """
 
     explore_every: int = 25
@@ -76,6 +79,7 @@ class AdaptiveConfig:
     cautious_start: bool = True
     grow_outlook: bool = True
     explore_weight: float = 0.25
+    hazard_tail: bool = False
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -288,7 +292,15 @@ class AdaptivePolicy(PolicyBase):
         nested = bool(req.fallbacks) and not req.regimes
         cfg = self.config
         return outlook(
-            stats, keys, ctxs, req.deadline_ms, cfg.draws, draw_rng, nested, cfg.explore_weight
+            stats,
+            keys,
+            ctxs,
+            req.deadline_ms,
+            cfg.draws,
+            draw_rng,
+            nested,
+            cfg.explore_weight,
+            cfg.hazard_tail,
         )
 
     def _contexts(

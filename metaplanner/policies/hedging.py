@@ -83,6 +83,7 @@ def outlook(
     rng: np.random.Generator | None,
     nested: bool = False,
     prior_weight: float | None = None,
+    hazard_tail: bool = False,
 ) -> Outlook:
     """`draws` joint draws of the candidates' curves, split over the contexts by weight (at
     least one each). rng None: the point estimates, one draw per context (no uncertainty).
@@ -92,7 +93,7 @@ def outlook(
     would make every new configuration re-explore every arm; the broadest context keeps the
     prior (exploration as before). Without it the contexts are alternative regimes, each on
     its own evidence. prior_weight: the optimistic prior atom's weight in the draws (None: the
-    statistics' own)."""
+    statistics' own); hazard_tail: the draws' tails (statistics.draw_survival_grid)."""
     grid = time_grid(deadline_ms)
     blocks, weights = [], []
     names = [c for c, _ in contexts]
@@ -112,7 +113,7 @@ def outlook(
             n = max(1, round(draws * w))
             block = np.stack(
                 [
-                    stats.draw_survival_grid(k, c, grid, n, rng, prior_weight)
+                    stats.draw_survival_grid(k, c, grid, n, rng, prior_weight, hazard_tail)
                     for k, c in zip(keys, where, strict=True)
                 ],
                 1,

@@ -346,11 +346,15 @@ class TimeToSolutionStats:
         n: int,
         rng: np.random.Generator,
         prior_weight: float | None = None,
+        hazard_tail: bool = False,
     ) -> np.ndarray:
         """`n` posterior draws of S on `grid` at once (n, len(grid)): the same Dirichlet-
         weighted KM as `draw_curve`, vectorised over the draws (the hedging objective needs
         dozens of draws of every arm per decision). prior_weight: the prior atom's weight for
-        these draws (a policy's exploration; None: the configured one)."""
+        these draws (a policy's exploration; None: the configured one). hazard_tail: beyond
+        the last observation S goes on falling at the draw's own hazard (weighted solves over
+        weighted time observed, the prior atom left out) instead of staying flat: an arm
+        censored at an incumbent's fast times is then "slower than those", not "never"."""
         s = self._series.get((arm, context))
         cfg = self.config
         grid = np.asarray(grid, dtype=float)
@@ -359,10 +363,11 @@ class TimeToSolutionStats:
         d0, c0, _ = self._arrays(s)
         d = np.append(d0, cfg.prior_ms)
         c = np.append(c0, False)
+        real = np.append(np.ones(len(d0), dtype=bool), False)
         atom = cfg.prior_weight if prior_weight is None else prior_weight
         alpha = np.append(self.weights(arm, context), atom)
         order = np.argsort(d, kind="stable")
-        d, c, alpha = d[order], c[order], alpha[order]
+        d, c, alpha, real = d[order], c[order], alpha[order], real[order]
         w = rng.gamma(np.broadcast_to(alpha, (n, alpha.size)))
         uniq, first = np.unique(d, return_index=True)
         total = np.add.reduceat(w, first, axis=1)
@@ -372,7 +377,15 @@ class TimeToSolutionStats:
             factors = np.where(events > 0, 1.0 - events / at_risk, 1.0)
         values = np.cumprod(np.clip(factors, 0.0, 1.0), axis=1)
         idx = np.searchsorted(uniq, grid, side="right")
-        return np.concatenate((np.ones((n, 1)), values), axis=1)[:, idx]
+        out = np.concatenate((np.ones((n, 1)), values), axis=1)[:, idx]
+        if hazard_tail:
+            solved = (np.where(~c & real, w, 0.0)).sum(axis=1)
+            exposure = (np.where(real, w, 0.0) * d).sum(axis=1)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                rate = np.where(exposure > 0, solved / exposure, 0.0)
+            beyond = np.maximum(grid - uniq[-1], 0.0)
+            out = out * np.exp(-rate[:, None] * beyond[None, :])
+        return out
 
     def draw_survival(self, arm: str, context: str, t_ms: float, rng: np.random.Generator) -> float:
         """One posterior draw of S(t_ms) (see `draw_curve`)."""

@@ -332,6 +332,28 @@ def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant(
         AdaptiveConfig.parse("explore_weight=0")
 
 
+def test_adaptive_hazard_tail_keeps_an_arm_that_lost_to_the_incumbent_in_play():
+    """B solved once in 5 ms and was censored at 9 and 11 ms beside A (median 15 ms, 60 races
+    on both cores). Flat tails read B as never solving after 11 ms: A on both cores every
+    time. With the hazard tail B is slower than 11 ms at its own rate, and raced beside A."""
+    rng = np.random.default_rng(5)
+    stats = TimeToSolutionStats()
+    for t, censored in [(5.0, False), (9.0, True), (11.0, True)]:
+        stats.record("B", "c", t, censored)
+    for _ in range(60):
+        a = float(rng.lognormal(math.log(15.0), 0.6))
+        stats.record("A", "c", a, False)
+        stats.record("A", "c", a * 1.2, True)
+    req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
+
+    def with_b(hazard_tail: bool) -> int:
+        pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, hazard_tail=hazard_tail))
+        return sum("B" in names(pol.allocate(req, stats, rng)) for _ in range(50))
+
+    assert with_b(False) <= 5
+    assert with_b(True) >= 40
+
+
 @pytest.mark.parametrize("cores", [1, 2, 3, 4])
 def test_adaptive_returns_exactly_cores_jobs(cores):
     rng = np.random.default_rng(16)

@@ -299,3 +299,26 @@ def test_record_validates_and_snapshot_is_plain_json():
     assert q["median_ms"] is None and q["p95_ms"] is None  # never solved: no quantile
     stats.clear_context("s@1")
     assert stats.snapshot()["contexts"] == {}
+
+
+def test_a_hazard_tail_continues_the_drawn_curves_at_the_arms_own_rate():
+    """Beyond the last observation: flat (the default) or falling at the draw's solves per
+    millisecond observed; before it the two agree draw for draw. An arm with no solve keeps
+    its flat tail (no rate to go on)."""
+    stats = TimeToSolutionStats(NO_FORGETTING)
+    fill(stats, [4.0, 6.0, 8.0, 10.0], [False, True, True, True])  # lost to a faster rival
+    fill(stats, [6.0, 8.0], [True, True], arm="never")
+    grid = np.asarray([0.0, 5.0, 10.0, 50.0, 200.0, 1000.0])
+    flat = stats.draw_survival_grid("X", "c", grid, 64, np.random.default_rng(1), 0.25)
+    tail = stats.draw_survival_grid("X", "c", grid, 64, np.random.default_rng(1), 0.25, True)
+    np.testing.assert_allclose(tail[:, :3], flat[:, :3])
+    assert np.all(flat[:, 3:] == flat[:, [2]])  # flat: "never solves after 10 ms"
+    assert np.all(tail[:, 3:] < flat[:, 3:]) and np.median(tail[:, 5]) < 1e-3
+    # one solve in 28 ms observed: from 10 to 50 ms about exp(-40 / 28) = 0.24 of what is
+    # left stays unsolved, the draws spread around it (Dirichlet weights of one solve)
+    assert 0.1 < np.median(tail[:, 3] / tail[:, 2]) < 0.6
+    for hazard in (False, True):
+        never = stats.draw_survival_grid(
+            "never", "c", grid, 16, np.random.default_rng(2), 0.25, hazard
+        )
+        assert np.all(never[:, 3:] == never[:, [2]])
