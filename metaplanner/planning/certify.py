@@ -2,11 +2,13 @@
 free, not only the states a dense re-check samples.
 
 The guarantee. A path is a sequence of straight motions in configuration space. For each
-independent joint k, `displacement_bounds` gives L_k [m per rad or m]: no point of any robot
-shape moves faster than L_k per unit of joint k, in any configuration (rotations: the largest
-distance of a moved point from the joint's axis; translations: 1; dependent joints add the
-steepest slope of their table times their own bound). Along a straight motion a -> b every
-robot point therefore travels at most D(a, b) = sum_k L_k |b_k - a_k|. With c(q) the
+part j and independent joint k, `part_displacement_bounds` gives L_jk [m per rad or m]: no
+point of part j's shapes moves faster than L_jk per unit of joint k, in any configuration
+(rotations: the largest distance of a moved point from the joint's axis; translations: 1;
+dependent joints add the slope of their table times their own bound, and rotations about
+parallel axes add as vectors, so a coupler that counter-rotates a link cancels its turn).
+Along a straight motion a -> b every robot point therefore travels at most
+D(a, b) = max_j sum_k L_jk |b_k - a_k|. With c(q) the
 robot's clearance at q: if c(a) + c(b) > D(a, b) + 2 * CERTIFY_MARGIN_M, then at every
 fraction t each robot point stays more than CERTIFY_MARGIN_M away from every obstacle (it is
 within t*D of where it was at a, so at least c(a) - t*D away, and within (1-t)*D of where it
@@ -25,6 +27,7 @@ holds whatever the backend, up to the backend's distance accuracy (FCL's GJK tol
 from __future__ import annotations
 
 import itertools
+import math
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -37,7 +40,7 @@ from metaplanner.constants import (
     DENSE_FACTOR,
 )
 from metaplanner.model.metric import Metric
-from metaplanner.model.robot import JointType, Robot
+from metaplanner.model.robot import JointType, Robot, dh_matrix
 
 if TYPE_CHECKING:
     from metaplanner.planning.collision.core import CollisionCore
@@ -61,6 +64,23 @@ def _shape_reach(robot: Robot, i: int) -> float:
     )
 
 
+def _own_reach(robot: Robot, i: int) -> float:
+    """Largest distance from part i's joint axis origin (its parent frame's origin) to a
+    point of its own shapes: |C x| for C its constant transform (the joint's rotation about
+    that origin does not change it), plus the slide of a prismatic joint."""
+    p = robot.parts[i]
+    c = dh_matrix(p.a, p.d, p.alpha, p.theta)
+    slide = _joint_range(robot, i) if p.type != JointType.RIGID and not p.type.rotational else 0.0
+    return slide + max(
+        (
+            float(np.linalg.norm(c[:3, :3] @ pl.pose.position + c[:3, 3]))
+            + pl.shape.bounding_radius()
+            for pl in p.geometry
+        ),
+        default=0.0,
+    )
+
+
 def _joint_range(robot: Robot, i: int) -> float:
     """Largest |joint value| part i's joint can take (a dependent joint: its table's values)."""
     p = robot.parts[i]
@@ -79,9 +99,110 @@ def _offset(robot: Robot, i: int) -> float:
 
 def displacement_bounds(robot: Robot) -> np.ndarray:
     """(dof,) L_k: the fastest any point of any robot shape moves per unit of joint k [m/rad or
-    m/m], over every configuration (see the module docstring)."""
+    m/m], over every configuration (the largest of part_displacement_bounds' rows)."""
+    return part_displacement_bounds(robot).max(axis=0, initial=0.0)
+
+
+def part_displacement_bounds(robot: Robot) -> np.ndarray:
+    """(parts, dof): row j bounds how fast any point of part j's own shapes moves per unit of
+    each joint, over every configuration (rows of parts without shapes are 0). Per part, so a
+    motion's travel is the largest over the parts of its own sum (a tip that moves fast with
+    one joint and a link that moves fast with another do not add up)."""
     n = len(robot.parts)
     parents = [robot.part_index(p.parent) if p.parent is not None else -1 for p in robot.parts]
+    dof_of_id = {p.id: k for k, p in zip(_dof_indices(robot), robot.parts, strict=True) if k >= 0}
+    bounds = np.zeros((n, robot.dof))
+    for j in range(n):
+        if not robot.parts[j].geometry:
+            continue
+        chain = [j]
+        while parents[chain[-1]] >= 0:
+            chain.append(parents[chain[-1]])
+        chain.reverse()
+        movers: dict[int, list[int]] = {}  # joint -> positions in the chain of the parts it moves
+        for t, m in enumerate(chain):
+            p = robot.parts[m]
+            if p.type == JointType.RIGID:
+                continue
+            k = dof_of_id[p.id] if p.type.independent else dof_of_id[p.refjoint]  # type: ignore[index]
+            movers.setdefault(k, []).append(t)
+        for k, ts in movers.items():
+            bounds[j, k] = _joint_bound(robot, chain, ts, k)
+    _base_bounds(robot, parents, bounds)
+    return bounds
+
+
+def _joint_bound(robot: Robot, chain: list[int], ts: list[int], k: int) -> float:
+    """How fast any point of the chain's last part moves per unit of joint k, which drives
+    the chain's parts at positions ts (its own joint, slope 1, and its dependent joints, the
+    slopes of their tables). A rotation of rate s about an axis through o moves p at
+    s |p - o|; rotations about parallel axes (no twist between them) add as vectors,
+    s1 u x (p - o1) + s2 u x (p - o2) = u x ((s1 + s2)(p - o1) + s2 (o1 - o2)), so a link
+    whose coupler counter-rotates it (a parallelogram linkage: the DFL door's stages) moves
+    its subtree at the link's length per rad, not at the sum of the two rotations' reaches."""
+    parts = robot.parts
+    off = [_offset(robot, m) for m in chain]
+    # joint t's axis origin to any point of the last part's shapes: the offsets on the way,
+    # and the last part's own constant transform applied to its shapes exactly
+    to_end = [sum(off[t:-1]) + _own_reach(robot, chain[-1]) for t in range(len(chain))]
+    slopes = _slopes(robot, [chain[t] for t in ts], k)  # (members, segments of joint k)
+    peak = np.abs(slopes).max(axis=1)
+    total = 0.0
+    run: list[tuple[int, float, int]] = []  # (position, sign of its axis, row in slopes)
+
+    def close() -> float:
+        if not run:
+            return 0.0
+        t1 = run[0][0]
+        grouped = float(np.abs(sum(sign * slopes[r] for _, sign, r in run)).max()) * to_end[t1]
+        grouped += sum(peak[r] * sum(off[t1:t]) for t, _, r in run)
+        apart = sum(peak[r] * to_end[t] for t, _, r in run)
+        return min(grouped, apart)
+
+    for r, t in enumerate(ts):
+        if not parts[chain[t]].type.rotational:
+            total += float(peak[r])  # a slide moves every point of its subtree at its rate
+            continue
+        if run:
+            alphas = [parts[chain[m]].alpha for m in range(run[0][0], t)]
+            if all(abs(math.sin(a)) < 1e-12 for a in alphas):
+                run.append(
+                    (t, float(np.prod([math.copysign(1.0, math.cos(a)) for a in alphas])), r)
+                )
+                continue
+            total += close()
+            run = []
+        run.append((t, 1.0, r))
+    return total + close()
+
+
+def _slopes(robot: Robot, members: list[int], k: int) -> np.ndarray:
+    """(members, segments): d(joint value)/d(joint k) of each member part on each segment
+    between the breakpoints of their tables within joint k's limits (1 for joint k's own
+    part; np.interp, as the robot's joint values, is flat outside a table)."""
+    lo, hi = float(robot.lower[k]), float(robot.upper[k])
+    xs = {lo, hi}
+    for m in members:
+        xs.update(x for x, _ in robot.parts[m].table if lo < x < hi)
+    edges = np.array(sorted(xs))
+    mids = 0.5 * (edges[:-1] + edges[1:]) if len(edges) > 1 else np.array([lo])
+    out = np.ones((len(members), len(mids)))
+    for r, m in enumerate(members):
+        p = robot.parts[m]
+        if not p.type.dependent:
+            continue
+        tx = np.array([x for x, _ in p.table])
+        ty = np.array([y for _, y in p.table])
+        seg = np.clip(np.searchsorted(tx, mids, side="right") - 1, 0, len(tx) - 2)
+        inside = (mids >= tx[0]) & (mids <= tx[-1])
+        out[r] = np.where(inside, (ty[seg + 1] - ty[seg]) / (tx[seg + 1] - tx[seg]), 0.0)
+    return out
+
+
+def _base_bounds(robot: Robot, parents: list[int], bounds: np.ndarray) -> None:
+    """The base joints' columns: everything after a base joint moves with it (a rotation
+    at the reach of the whole robot from its axis, a slide at 1)."""
+    n = len(robot.parts)
     children: list[list[int]] = [[] for _ in range(n)]
     for i, pi in enumerate(parents):
         if pi >= 0:
@@ -91,31 +212,16 @@ def displacement_bounds(robot: Robot) -> np.ndarray:
         reach[i] = max(
             [_shape_reach(robot, i)] + [_offset(robot, c) + reach[c] for c in children[i]]
         )
-    dof_of = {p.id: k for k, p in zip(_dof_indices(robot), robot.parts, strict=True) if k >= 0}
-    bounds = np.zeros(robot.dof)
-    for i, p in enumerate(robot.parts):
-        if p.type == JointType.RIGID:
-            continue
-        # a rotation about the parent's z axis moves subtree points at most this far per rad
-        per_unit = _offset(robot, i) + reach[i] if p.type.rotational else 1.0
-        if p.type.dependent:
-            assert p.refjoint is not None
-            xs = np.array([x for x, _ in p.table])
-            ys = np.array([y for _, y in p.table])
-            slope = float(np.max(np.abs(np.diff(ys) / np.diff(xs))))
-            bounds[dof_of[p.refjoint]] += slope * per_unit
-        else:
-            bounds[dof_of[p.id]] += per_unit
     roots = [i for i in range(n) if parents[i] < 0]
     whole = max([_offset(robot, i) + reach[i] for i in roots], default=0.0)
-    for k in reversed(range(len(robot.base))):  # base joints: everything after them moves
+    shaped = [i for i in range(n) if robot.parts[i].geometry]
+    for k in reversed(range(len(robot.base))):
         b = robot.base[k]
         if b.type.rotational:
-            bounds[k] = whole
+            bounds[shaped, k] = whole
         else:
-            bounds[k] = 1.0
+            bounds[shaped, k] = 1.0
             whole += max(abs(b.min), abs(b.max))
-    return bounds
 
 
 def _dof_indices(robot: Robot) -> list[int]:
@@ -146,13 +252,16 @@ class Certifier:
 
     def __init__(self, world: ClearanceWorld) -> None:
         self.world = world
-        self.bounds = displacement_bounds(world.robot)
+        rows = part_displacement_bounds(world.robot)
+        self.part_bounds = rows[np.any(rows > 0.0, axis=1)].T  # (dof, moving parts)
+        self.bounds = rows.max(axis=0, initial=0.0)
         self.states = 0  # clearance evaluations of the last path (its cost)
         self.start_factor = CERTIFY_START_FACTOR
 
     def travel(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         """(M,) the bound D on any robot point's travel along each motion a[i] -> b[i]."""
-        return np.abs(self.world.metric.diff(a, b)) @ self.bounds
+        steps = np.abs(self.world.metric.diff(a, b)) @ self.part_bounds
+        return steps.max(axis=-1, initial=0.0)
 
     def path_free(self, path: np.ndarray) -> bool:
         """The continuous motion along `path` is free with CERTIFY_MARGIN_M to spare (module
@@ -230,7 +339,8 @@ class PaddedCertifier:
         self.exact = Certifier(world)
         self.bounds = self.exact.bounds
         metric = world.metric
-        self.d0 = float(self.bounds @ metric.resolutions) / DENSE_FACTOR
+        self.d0 = float(self.exact.travel(np.zeros(world.robot.dof), metric.resolutions))
+        self.d0 /= DENSE_FACTOR
         self._levels: dict[int, CollisionCore] = {}
         kinds = [pl.shape.kind for part in world.robot.parts for pl in part.geometry]
         self._robot_mesh = "mesh" in kinds

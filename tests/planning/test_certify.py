@@ -36,12 +36,28 @@ def _shape_points(shape) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "name", ["planar-2link-spheres", "scara-door", "ssd-door", "arm6-free", "bracket-slot-room"]
+    "name",
+    [
+        "planar-2link-spheres",
+        "scara-door",
+        "ssd-door",
+        "dfl-door-narrow",
+        "vishard10-two-walls",
+        "arm6-free",
+        "bracket-slot-room",
+    ],
 )
 def test_no_robot_point_moves_faster_than_the_displacement_bounds(name):
+    _bounded_speeds(name)
+
+
+def _bounded_speeds(name: str) -> np.ndarray:
+    """Per random small motion, the fastest shape point's travel over the certifier's bound
+    on it (asserting every point stays within the bound)."""
     sc = app.scenario(name)
     world = app.world_for(sc, sc.scene())
     robot, bounds = sc.robot, certify.displacement_bounds(sc.robot)
+    travel = certify.Certifier(world).travel
     shapes = [pl.shape for part in robot.parts for pl in part.geometry]
     points = [_shape_points(s) for s in shapes]
     rng = np.random.default_rng(0)
@@ -49,10 +65,27 @@ def test_no_robot_point_moves_faster_than_the_displacement_bounds(name):
     step = rng.normal(size=q.shape) * 1e-4
     q2 = np.clip(q + step, robot.lower, robot.upper)
     p1, p2 = world.geometry_poses(q), world.geometry_poses(q2)
-    allowed = np.abs(q2 - q) @ bounds
+    allowed = travel(q, q2)
+    assert np.all(allowed <= np.abs(q2 - q) @ bounds + 1e-15)
+    fastest = np.zeros(len(q))
     for g, pts in enumerate(points):
         moved = np.linalg.norm((p2[:, g] @ pts.T - p1[:, g] @ pts.T)[:, :3], axis=1)
         assert np.all(moved.max(axis=1) <= allowed * (1 + 1e-3) + 1e-12), (name, g)
+        fastest = np.maximum(fastest, moved.max(axis=1))
+    return fastest / allowed
+
+
+def test_a_parallelogram_stage_moves_the_door_at_its_link_length_per_rad():
+    """The DFL door's couplers counter-rotate each stage: the door translates, every point at
+    0.59 m per rad of q1 and 0.48 of q2 (the stages' lengths, the robot file's weights). A
+    bound that adds the link's and the coupler's rotations gave 5.2 and 4.0, and the
+    certified check sampled nine times as many states."""
+    sc = app.scenario("dfl-door-narrow")
+    bounds = certify.displacement_bounds(sc.robot)
+    weights = [p.weight for p in sc.robot.parts if p.type.independent]
+    np.testing.assert_allclose(bounds, weights, rtol=0.05)
+    ratio = _bounded_speeds("dfl-door-narrow")
+    assert np.median(ratio) > 0.5  # tight: the fastest point moves at least half the bound
 
 
 @pytest.mark.parametrize(
