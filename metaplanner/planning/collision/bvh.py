@@ -54,3 +54,30 @@ def build(lo, hi, leaf_size):
         stack[top + 2, 0], stack[top + 2, 1], stack[top + 2, 2] = left, s, mid
         top += 2
     return box[:count], idx[:count], order
+
+
+@njit(**JIT)
+def node_radii(box, idx, centre, radius):
+    """(K,) per node the radius about its box's centre of a sphere holding every item below
+    it (item i: a ball of `radius[i]` about `centre[i]`, in the build's item order). Tighter
+    than the box's half diagonal for round items: a leaf of two stacked spheres 1 cm apart
+    needs r + 5 mm, not about 1.8 r."""
+    k = box.shape[0]
+    first = np.zeros(k, dtype=np.int64)
+    end = np.zeros(k, dtype=np.int64)
+    out = np.zeros(k)
+    for node in range(k - 1, -1, -1):  # children come after their parent
+        a, b = idx[node, 0], idx[node, 1]
+        if a < 0:
+            first[node], end[node] = -a - 1, -a - 1 + b
+        else:
+            first[node], end[node] = min(first[a], first[b]), max(end[a], end[b])
+        best = 0.0
+        for i in range(first[node], end[node]):
+            d2 = 0.0
+            for j in range(3):
+                x = centre[i, j] - 0.5 * (box[node, j] + box[node, 3 + j])
+                d2 += x * x
+            best = max(best, np.sqrt(d2) + radius[i])
+        out[node] = best
+    return out

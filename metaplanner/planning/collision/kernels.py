@@ -28,7 +28,6 @@ from metaplanner.planning.collision.prims import (
     SPHERE,
     UNDECIDED,
     aabb_obb_overlap,
-    dot,
     obb_overlap,
     rot,
     rot_t,
@@ -43,6 +42,7 @@ from metaplanner.planning.collision.tables import (
     G_PART,
     J_ROT,
     J_TRANS,
+    N_RADIUS,
     O_KIND,
     O_MESH,
     O_PARAM,
@@ -284,9 +284,9 @@ def _obstacle_pair(kind, p, mesh, Rg, tg, scn, o, msh, nstack):
 @njit(**JIT)
 def _shape_vs_scene(g, rob, scn, msh, po, stack, nstack, und, n_und):
     """Robot shape g against every obstacle its oriented box may meet. A mesh shape also
-    asks its distance field: a node of the scene's tree whose box lies wholly farther from
-    the surface than its half diagonal is skipped, and a sphere obstacle is settled by the
-    field when it can be. Returns (code, n_und) with the undecided pairs appended to und."""
+    asks its distance field: a node of the scene's tree whose contents lie wholly farther
+    from the surface than their radius about the node's centre (N_RADIUS) is skipped, and a
+    sphere obstacle is settled by the field when it can be. Returns (code, n_und) with the undecided pairs appended to und."""
     r = int(rob[0, ROB_SHAPE0]) + g
     kind, mesh = int(rob[r, G_KIND]), int(rob[r, G_MESH])
     p = (rob[r, G_PARAM], rob[r, G_PARAM + 1], rob[r, G_PARAM + 2])
@@ -305,10 +305,9 @@ def _shape_vs_scene(g, rob, scn, msh, po, stack, nstack, und, n_und):
         if not aabb_obb_overlap(lo, hi, c, Rg, h):
             continue
         if field:
-            e = sub(hi, lo)
             mid = (0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2]))
             lower, _ = field_bounds(mesh, msh, rot_t(Rg, sub(mid, tg)), nstack)
-            if lower > 0.5 * math.sqrt(dot(e, e)):
+            if lower > scn[k, N_RADIUS]:
                 continue
         a = int(scn[k, 6])
         if a >= 0:

@@ -46,6 +46,7 @@ G_PART, G_KIND, G_MESH, G_PARAM, G_BOXC, G_BOXH = 16, 17, 18, 19, 22, 25
 # scn header, obstacle row and node row
 SCN_OBS, SCN_NODES, SCN_OBS0, SCN_NODE0 = 0, 1, 2, 3
 O_R, O_T, O_KIND, O_MESH, O_PARAM, O_BOXC, O_BOXH, O_WLO, O_WHI = 0, 9, 12, 13, 14, 17, 20, 23, 26
+N_RADIUS = 8  # node row: box (0-5), children or leaf range (6, 7), the radius of its contents
 
 
 def kind_code(shape: Shape) -> int:
@@ -236,6 +237,9 @@ def scene_table(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     leaf = idx[:, 0] < 0
     nodes[:, 6] = np.where(leaf, idx[:, 0] - 1, idx[:, 0] + 1 + m)  # leaf: -(first row + 1)
     nodes[:, 7] = np.where(leaf, idx[:, 1], idx[:, 1] + 1 + m)
+    sphere = rows[order, O_KIND] == SHAPE_KINDS.index("sphere")
+    reach = np.where(sphere, rows[order, O_PARAM], np.linalg.norm(half[order], axis=1))
+    nodes[:, N_RADIUS] = bvh.node_radii(box, idx, centre[order], reach)
     return scn, order
 
 

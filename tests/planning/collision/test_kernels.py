@@ -120,3 +120,32 @@ def test_scratch_sizes_fit_the_kernels():
     n_shapes = len(world.shapes)
     assert world.core.buf.size == K.float_scratch(len(sc.robot.parts), n_shapes, sc.robot.dof)
     assert world.core.ibuf.size == K.IBUF
+
+
+def test_scene_nodes_hold_their_obstacles_within_their_radius():
+    """The node radius the mesh field prunes by (tables.N_RADIUS): every obstacle below a node
+    lies within it of the node's centre; for a pillar of stacked spheres it is the sphere's
+    radius plus half the stack, well under the node box's half diagonal."""
+    from metaplanner.planning.collision.tables import N_RADIUS, O_PARAM, O_T, SCN_NODE0, SCN_NODES
+
+    core = app.world_for(app.scenario("dfl-door-many")).core
+    core.padded(0.0)  # any table build
+    scn = core.scn
+    n0, k = int(scn[0, SCN_NODE0]), int(scn[0, SCN_NODES])
+    tighter = 0
+    for node in range(n0, n0 + k):
+        rows, stack = [], [node]
+        while stack:
+            j = stack.pop()
+            a, b = int(scn[j, 6]), int(scn[j, 7])
+            if a >= 0:
+                stack += [a, b]
+            else:
+                rows += range(-a - 1, -a - 1 + b)
+        mid = 0.5 * (scn[node, 0:3] + scn[node, 3:6])
+        reach = np.linalg.norm(scn[rows, O_T : O_T + 3] - mid, axis=1) + scn[rows, O_PARAM]
+        assert reach.max() <= scn[node, N_RADIUS] + 1e-12
+        tighter += scn[node, N_RADIUS] < 0.75 * 0.5 * np.linalg.norm(
+            scn[node, 3:6] - scn[node, 0:3]
+        )
+    assert tighter > k // 2
