@@ -45,6 +45,12 @@ def test_a_round_on_a_scene_that_went_is_restarted_on_the_new_one(planar, restar
         rep, events = _race_while_the_trap_goes(sup, planar)
         restarts = [e for e in events if e["event"] == "race_restart"]
         counters = sup.snapshot()["counters"]
+        if not math.isinf(restart_stale_s):  # the cancelled jobs report after the reply
+            for _ in range(300):
+                if any(e["event"] == "race_recorded" for e in events):
+                    break
+                threading.Event().wait(0.1)
+        recorded = [e for e in events if e["event"] == "race_recorded"]
     finally:
         sup.close()
     if math.isinf(restart_stale_s):
@@ -58,6 +64,10 @@ def test_a_round_on_a_scene_that_went_is_restarted_on_the_new_one(planar, restar
     assert len(cancelled) == 2  # both cores of the first round
     tried = {t["job"]: t for t in rep.tried}
     assert cancelled <= set(tried)
-    assert all(tried[j]["status"] == "cancelled" for j in cancelled), rep.tried
+    # the reply lists the jobs as they stood when it left: a cancelled job that had not
+    # reported yet has no status; once the race is recorded both have reported cancelled
+    assert all(tried[j].get("status", "cancelled") == "cancelled" for j in cancelled), rep.tried
+    assert len(recorded) == 1
+    assert sum(o["status"] == "cancelled" for o in recorded[0]["outcomes"]) >= 2, recorded
     winner = next(t for t in rep.tried if t.get("status") == "solved")
     assert winner["job"] not in cancelled  # a job of the new round found it
