@@ -55,6 +55,10 @@ CERTIFY_MARGIN_M = 1e-5
 #: path that needs more hugs an obstacle over a long stretch (a few thousand suffice for the
 #: built-in scenes' paths).
 CERTIFY_MAX_STATES = 50_000
+#: A path's quick proof budget, in multiples of its dense states (certify.quick_budget): on
+#: dfl-door-many the shortcut paths of 18 of 20 seeds (RRT-vis) were proved within 1.1-4.2x
+#: theirs; the two that took 18x and 30x grazed a pillar for a stretch.
+CERTIFY_QUICK_FACTOR = 8
 #: The certified check starts from states this many joint resolutions apart (then bisects
 #: only the pieces it cannot prove): far from obstacles one state per few resolutions proves
 #: the motion, and every state costs exact distance queries near them.

@@ -36,6 +36,7 @@ from metaplanner.constants import (
     CERTIFY_LEVELS,
     CERTIFY_MARGIN_M,
     CERTIFY_MAX_STATES,
+    CERTIFY_QUICK_FACTOR,
     CERTIFY_START_FACTOR,
     DENSE_FACTOR,
 )
@@ -237,14 +238,27 @@ def _dof_indices(robot: Robot) -> list[int]:
     return out
 
 
-def path_free(world: ClearanceWorld, path: np.ndarray) -> bool:
+def path_free(
+    world: ClearanceWorld, path: np.ndarray, max_states: int = CERTIFY_MAX_STATES
+) -> bool:
     """The certified check of `path` in `world`: the world's own certifier when it keeps one
     (MotionChecker.certifier: the padded check on its compiled core, made once per world;
     a wrapper such as a job's cancellable world hands over the world's), else the exact
-    one (Certifier)."""
+    one (Certifier). False also when the proof would take more than `max_states` states."""
     own = getattr(world, "certifier", None)
     cert = own() if own is not None else Certifier(world)
-    return cert.path_free(path)
+    return cert.path_free(path, max_states)
+
+
+def quick_budget(world: ClearanceWorld, path: np.ndarray) -> int:
+    """States within which the proof of a path that keeps some clearance ends:
+    CERTIFY_QUICK_FACTOR times its dense states (every joint at most resolution /
+    DENSE_FACTOR per step). A path that needs more grazes an obstacle somewhere, and each
+    halving of its clearance there doubles the states (solving tries another path first)."""
+    path = np.atleast_2d(path)
+    steps = np.abs(world.metric.diff(path[:-1], path[1:])) / world.metric.resolutions
+    dense = float(np.ceil(steps.max(axis=1, initial=0.0) * DENSE_FACTOR).sum()) + len(path)
+    return int(CERTIFY_QUICK_FACTOR * dense)
 
 
 class Certifier:
@@ -263,9 +277,9 @@ class Certifier:
         steps = np.abs(self.world.metric.diff(a, b)) @ self.part_bounds
         return steps.max(axis=-1, initial=0.0)
 
-    def path_free(self, path: np.ndarray) -> bool:
+    def path_free(self, path: np.ndarray, max_states: int = CERTIFY_MAX_STATES) -> bool:
         """The continuous motion along `path` is free with CERTIFY_MARGIN_M to spare (module
-        docstring); False also when it cannot be proved within CERTIFY_MAX_STATES states."""
+        docstring); False also when it cannot be proved within `max_states` states."""
         path = np.atleast_2d(np.asarray(path, dtype=float))
         w, metric = self.world, self.world.metric
         if len(path) == 0 or not all(w.robot.in_bounds(p) for p in path):
@@ -282,9 +296,11 @@ class Certifier:
         self.states = len(q)
         if np.any(c <= 0.0):
             return False
-        return self._bisect(q[:-1], q[1:], c[:-1], c[1:])
+        return self._bisect(q[:-1], q[1:], c[:-1], c[1:], max_states)
 
-    def _bisect(self, a: np.ndarray, b: np.ndarray, ca: np.ndarray, cb: np.ndarray) -> bool:
+    def _bisect(
+        self, a: np.ndarray, b: np.ndarray, ca: np.ndarray, cb: np.ndarray, max_states: int
+    ) -> bool:
         """Split every motion whose ends' clearances do not cover its travel at its midpoint
         until all do (module docstring)."""
         w, metric = self.world, self.world.metric
@@ -295,7 +311,7 @@ class Certifier:
             if not bad.any():
                 return True
             a, b, ca, cb, d = a[bad], b[bad], ca[bad], cb[bad], d[bad]
-            if np.any(d <= CERTIFY_MARGIN_M) or self.states + len(a) > CERTIFY_MAX_STATES:
+            if np.any(d <= CERTIFY_MARGIN_M) or self.states + len(a) > max_states:
                 return False  # grazing: closer than the margin, or too close to prove
             mid = metric.wrap(a + 0.5 * metric.diff(a, b))
             cm = w.clearance(mid, enough=0.5 * d + margin)
@@ -389,9 +405,9 @@ class PaddedCertifier:
         core.follow(self.core)
         return core
 
-    def path_free(self, path: np.ndarray) -> bool:
+    def path_free(self, path: np.ndarray, max_states: int = CERTIFY_MAX_STATES) -> bool:
         """The continuous motion along `path` is free (class docstring); False also when it
-        cannot be proved within CERTIFY_MAX_STATES states."""
+        cannot be proved within `max_states` states."""
         from metaplanner.planning.collision.core import FREE
 
         path = np.atleast_2d(np.asarray(path, dtype=float))
@@ -408,7 +424,7 @@ class PaddedCertifier:
             return bool(w.is_valid(path[0]))
         grown = self._world_grown()
         if grown == 0 or self._self_grown == 0:
-            ok = self.exact.path_free(path)
+            ok = self.exact.path_free(path, max_states)
             self.exact_states = self.exact.states
             return ok
         a, b = path[:-1], path[1:]
@@ -417,7 +433,7 @@ class PaddedCertifier:
             core = self._level(k, self._pad(step, grown))
             d = metric.diff(a, b)
             n = np.maximum(1, np.ceil(self.exact.travel(a, b) / step)).astype(np.int64)
-            if self.states + int(n.sum() + len(n)) > CERTIFY_MAX_STATES:
+            if self.states + int(n.sum() + len(n)) > max_states:
                 return False
             piece = np.repeat(np.arange(len(a)), n + 1)
             first = np.concatenate([[0], np.cumsum(n + 1)[:-1]])

@@ -12,11 +12,11 @@ from typing import Any
 
 import numpy as np
 
-from metaplanner.constants import DENSE_FACTOR, MAX_REJECTIONS
+from metaplanner.constants import CERTIFY_MAX_STATES, DENSE_FACTOR, MAX_REJECTIONS
 from metaplanner.planning import certify
 from metaplanner.planning.arms import ArmSpec, Planner, RoadmapPlanner
 from metaplanner.planning.cancel import CancelToken, Stop
-from metaplanner.planning.postprocess import shortcut
+from metaplanner.planning.postprocess import shortcut_kept
 from metaplanner.planning.results import PlanResult, RawSolve, Status
 from metaplanner.planning.world import World
 
@@ -66,6 +66,33 @@ def path_joins(path: np.ndarray, start: Any, goal: Any) -> bool:
 def prepare(world: World, spec: ArmSpec, params: dict[str, Any] | None = None) -> Planner:
     """A planner for the arm, bound to the world (a roadmap arm's map persists in it)."""
     return spec.make(world, spec.params(params))
+
+
+def _certified(
+    world: World, path: np.ndarray, rng: np.random.Generator, simplify: bool
+) -> np.ndarray | None:
+    """The path to return, proved free (planning/certify.py), or None. With `simplify`, the
+    shortcut path: proved whole within a quick budget (certify.quick_budget), else shortcut
+    by shortcut, each tried within its quick budget, then the stretch of the planner's path
+    it stands for, then both within the full budget. A shortcut that grazes an obstacle
+    (dfl-door-many: 0.02 mm past a pillar) took 4,672 states to prove where the stretch it
+    replaced took about a hundred."""
+    if not simplify:
+        return path if certify.path_free(world, path) else None
+    p, kept = shortcut_kept(world, path, rng)
+    short = p[kept]
+    if certify.path_free(world, short, certify.quick_budget(world, short)):
+        return short
+    out = [p[:1]]
+    for i, j in itertools.pairwise(kept):
+        pieces = [p[[i, j]]] + ([p[i : j + 1]] if j > i + 1 else [])
+        tries = [(q, certify.quick_budget(world, q)) for q in pieces]
+        tries += [(q, CERTIFY_MAX_STATES) for q in pieces]
+        piece = next((q for q, budget in tries if certify.path_free(world, q, budget)), None)
+        if piece is None:
+            return None
+        out.append(piece[1:])
+    return np.concatenate(out)
 
 
 def _empty(world: World) -> np.ndarray:
@@ -158,12 +185,7 @@ def solve(
         tp = time.perf_counter()
         path = np.asarray(raw.path, dtype=float)
         raw_norm = world.metric.normalised(world.metric.path_length(path))
-        endpoints_ok = path_joins(path, start, goal)
-        candidates = [shortcut(world, path, rng), path] if simplify else [path]
-        chosen = next(
-            (c for c in candidates if endpoints_ok and certify.path_free(world, c)),
-            None,
-        )
+        chosen = _certified(world, path, rng, simplify) if path_joins(path, start, goal) else None
         post_ms += (time.perf_counter() - tp) * 1000
         if chosen is not None:
             return result(Status.SOLVED, chosen, solve_ms, post_ms, raw.message)

@@ -218,3 +218,36 @@ def test_a_jobs_wrapped_world_certifies_with_its_worlds_one_certifier(planar):
     path = _grazing_motion(world, depth=-5e-3)
     assert all(certify.path_free(j, path) for j in jobs)
     assert len(world.certifier()._levels) <= 8
+
+
+class _OnePath:
+    """A planner that hands back one given path: what is under test is what solve does with
+    it (shortcut, certified check, fallback), not how it was found."""
+
+    def __init__(self, path: np.ndarray) -> None:
+        self.path = path
+
+    def solve(self, start, goal, rng, stop):
+        from metaplanner.planning.results import RawSolve, Status
+
+        return RawSolve(Status.SOLVED, self.path)
+
+
+def test_a_shortcut_that_grazes_falls_back_to_the_stretch_it_replaced(planar):
+    """The planner's path swings the shoulder away and back; the shortcut between its ends
+    passes 0.03 mm from s1 (free, but proving it takes over 900 states against a quick
+    budget of 40), so solve returns the planner's stretch, proved in about 60 states."""
+    world = app.world_for(planar, planar.scene())
+    a, b = _grazing_motion(world, depth=-3e-5)
+    m = np.array([a[0] - 0.15, 0.5 * (a[1] + b[1])])
+    assert world.check_motion(a, b)  # the shortcut is taken
+    assert certify.path_free(world, np.array([a, b]))  # and is free, but slow to prove
+    assert not certify.path_free(world, np.array([a, b]), certify.quick_budget(world, [a, b]))
+    spec = app.registry().get("RRT-vis")
+    r = solve(world, spec, a, b, planner=_OnePath(np.array([a, m, b])), seed=1)
+    assert r.status.value == "solved"
+    np.testing.assert_allclose(r.path, [a, m, b])
+    assert independent_collisions(planar.robot, world.scene, r.path, factor=20.0) == []
+    # without the detour the shortcut itself is returned, after its full proof
+    r = solve(world, spec, a, b, planner=_OnePath(np.array([a, b])), seed=1)
+    assert r.status.value == "solved" and len(r.path) == 2
