@@ -81,6 +81,8 @@ def _certified(
         return path if certify.path_free(world, path) else None
     p, kept = shortcut_kept(world, path, rng)
     short = p[kept]
+    if len(short) < 2:  # one state: nothing to fall back to
+        return short if certify.path_free(world, short) else None
     if certify.path_free(world, short, certify.quick_budget(world, short)):
         return short
     out = [p[:1]]

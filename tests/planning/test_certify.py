@@ -251,3 +251,16 @@ def test_a_shortcut_that_grazes_falls_back_to_the_stretch_it_replaced(planar):
     # without the detour the shortcut itself is returned, after its full proof
     r = solve(world, spec, a, b, planner=_OnePath(np.array([a, b])), seed=1)
     assert r.status.value == "solved" and len(r.path) == 2
+
+
+def test_a_one_state_path_in_collision_is_refused(planar):
+    """Start equal to goal: the shortcut path is the one state; it is proved like any path
+    (solve refuses a start in collision before any planning, so the planner hands it in)."""
+    world = app.world_for(planar, planar.scene())
+    a, _ = _grazing_motion(world, depth=2e-2)  # the elbow link 2 cm inside s1
+    assert not world.is_valid(a)
+    from metaplanner.planning.solving import _certified
+
+    assert _certified(world, np.array([a]), np.random.default_rng(0), True) is None
+    free = np.array([planar.start], dtype=float)
+    np.testing.assert_allclose(_certified(world, free, np.random.default_rng(0), True), free)
