@@ -54,11 +54,14 @@ class ClearanceWorld(Protocol):
     def clearance(self, q: np.ndarray, enough: float | np.ndarray = ...) -> np.ndarray: ...
 
 
-def _shape_reach(robot: Robot, i: int) -> float:
-    """Largest distance from part i's frame origin to a point of its own shapes."""
+def _shape_reach(robot: Robot, i: int, frame: np.ndarray | None = None) -> float:
+    """Largest distance from part i's frame origin to a point of its own shapes; with `frame`
+    (4, 4), after that transform of the part's frame (its constant DH: from its joint axis)."""
+    c = np.eye(4) if frame is None else frame
     return max(
         (
-            float(np.linalg.norm(pl.pose.position)) + pl.shape.bounding_radius()
+            float(np.linalg.norm(c[:3, :3] @ pl.pose.position + c[:3, 3]))
+            + pl.shape.bounding_radius()
             for pl in robot.parts[i].geometry
         ),
         default=0.0,
@@ -70,16 +73,13 @@ def _own_reach(robot: Robot, i: int) -> float:
     point of its own shapes: |C x| for C its constant transform (the joint's rotation about
     that origin does not change it), plus the slide of a prismatic joint."""
     p = robot.parts[i]
-    c = dh_matrix(p.a, p.d, p.alpha, p.theta)
-    slide = _joint_range(robot, i) if p.type != JointType.RIGID and not p.type.rotational else 0.0
-    return slide + max(
-        (
-            float(np.linalg.norm(c[:3, :3] @ pl.pose.position + c[:3, 3]))
-            + pl.shape.bounding_radius()
-            for pl in p.geometry
-        ),
-        default=0.0,
-    )
+    return _slide(robot, i) + _shape_reach(robot, i, dh_matrix(p.a, p.d, p.alpha, p.theta))
+
+
+def _slide(robot: Robot, i: int) -> float:
+    """Largest |translation| part i's own prismatic joint adds (0: rotational or rigid)."""
+    p = robot.parts[i]
+    return _joint_range(robot, i) if p.type != JointType.RIGID and not p.type.rotational else 0.0
 
 
 def _joint_range(robot: Robot, i: int) -> float:
@@ -94,8 +94,7 @@ def _offset(robot: Robot, i: int) -> float:
     """Largest |translation| from part i's parent frame to its own frame, any joint value
     (T = Rz(theta + v) Tz(d + v) Tx(a) Rx(alpha))."""
     p = robot.parts[i]
-    slide = _joint_range(robot, i) if p.type != JointType.RIGID and not p.type.rotational else 0.0
-    return abs(p.a) + abs(p.d) + slide
+    return abs(p.a) + abs(p.d) + _slide(robot, i)
 
 
 def displacement_bounds(robot: Robot) -> np.ndarray:
@@ -268,7 +267,6 @@ class Certifier:
         self.world = world
         rows = part_displacement_bounds(world.robot)
         self.part_bounds = rows[np.any(rows > 0.0, axis=1)].T  # (dof, moving parts)
-        self.bounds = rows.max(axis=0, initial=0.0)
         self.states = 0  # clearance evaluations of the last path (its cost)
         self.start_factor = CERTIFY_START_FACTOR
 
@@ -353,7 +351,6 @@ class PaddedCertifier:
         self.world = world
         self.core = core
         self.exact = Certifier(world)
-        self.bounds = self.exact.bounds
         metric = world.metric
         self.d0 = float(self.exact.travel(np.zeros(world.robot.dof), metric.resolutions))
         self.d0 /= DENSE_FACTOR

@@ -286,7 +286,8 @@ def _shape_vs_scene(g, rob, scn, msh, po, stack, nstack, und, n_und):
     """Robot shape g against every obstacle its oriented box may meet. A mesh shape also
     asks its distance field: a node of the scene's tree whose contents lie wholly farther
     from the surface than their radius about the node's centre (N_RADIUS) is skipped, and a
-    sphere obstacle is settled by the field when it can be. Returns (code, n_und) with the undecided pairs appended to und."""
+    sphere obstacle is settled by the field when it can be. Returns (code, n_und) with the
+    undecided pairs appended to und."""
     r = int(rob[0, ROB_SHAPE0]) + g
     kind, mesh = int(rob[r, G_KIND]), int(rob[r, G_MESH])
     p = (rob[r, G_PARAM], rob[r, G_PARAM + 1], rob[r, G_PARAM + 2])
