@@ -346,8 +346,8 @@ def test_adaptive_hazard_tail_keeps_an_arm_that_lost_to_the_incumbent_in_play():
         stats.record("A", "c", a * 1.2, True)
     req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
 
-    def with_b(hazard_tail: bool) -> int:
-        pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, hazard_tail=hazard_tail))
+    def with_b(hazard_tail: bool) -> int:  # through the --policy name a user gives
+        pol = make_policy(f"adaptive:explore_every=0,hazard_tail={str(hazard_tail).lower()}")
         return sum("B" in names(pol.allocate(req, stats, rng)) for _ in range(50))
 
     assert with_b(False) <= 5
