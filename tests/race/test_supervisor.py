@@ -48,14 +48,17 @@ def _alive(pid: int) -> bool:
 
 
 def test_race_two_workers_winner_answers_loser_is_cancelled_and_stops(sup, arm6):
+    """Start and goal near opposite corners: BiRRT-vis connects them in one extension while
+    RRT-cla needs over a hundred bounded steps, so the loser is still planning when the
+    cancel comes (on the scenario's own short query RRT-cla sometimes finished first)."""
+    mid, half = (arm6.robot.lower + arm6.robot.upper) / 2, (arm6.robot.upper - arm6.robot.lower) / 2
+    start, goal = tuple(mid - 0.9 * half), tuple(mid + 0.9 * half)
     cancels_before = len(sup.cancel_latency_ms)
-    for i in range(4):
-        rep = sup.plan(PlanRequest(tuple(arm6.start), tuple(arm6.goal), 10_000, id=f"q{i}")).result(
-            30
-        )
+    for i in range(8):
+        rep = sup.plan(PlanRequest(start, goal, 10_000, id=f"q{i}")).result(30)
         assert rep.status == Status.SOLVED, rep.error
         assert rep.id == f"q{i}" and rep.planner in ("BiRRT-vis", "RRT-cla")
-        assert np.allclose(rep.path[0], arm6.start) and np.allclose(rep.path[-1], arm6.goal)
+        assert np.allclose(rep.path[0], start) and np.allclose(rep.path[-1], goal)
         # every job of the race reports back; both workers end idle
         assert _wait(
             lambda: (
@@ -72,7 +75,9 @@ def test_race_two_workers_winner_answers_loser_is_cancelled_and_stops(sup, arm6)
                 ]
             )
         )
-    # BiRRT-vis connects free space in one extension while RRT-cla steps: the loser was cancelled
+        if i >= 3 and len(sup.cancel_latency_ms) > cancels_before:
+            break
+    # the loser was cancelled
     assert len(sup.cancel_latency_ms) > cancels_before
     snap = sup.snapshot()
     ctx = snap["stats"]
