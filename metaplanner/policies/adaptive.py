@@ -169,6 +169,8 @@ class AdaptivePolicy(PolicyBase):
     `last_decision` (plain data) holds the jobs, `predicted_p_deadline`, `expected_ms`.
     """
 
+    decides_ahead = True  # posterior draws and the multisets' scores: milliseconds of numpy
+
     def __init__(self, config: AdaptiveConfig | None = None) -> None:
         self.config = config or AdaptiveConfig()
         self.name = "adaptive"

@@ -244,6 +244,10 @@ class PolicyBase:
     #: the races hand it the pooled context alone and find the race's recording contexts
     #: after its jobs are sent, off the dispatch path (race/contexts.py costs a motion check)
     query_aware: bool = False
+    #: whether its decisions are known to cost milliseconds (race/decisions.py): such a policy
+    #: decides ahead from its first race instead of being timed inline on the first
+    #: DECISION_COST_SAMPLES races (5 % of a 100-query stream, each a few ms before dispatch)
+    decides_ahead: bool = False
 
     def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
         return None

@@ -15,8 +15,9 @@ so it never takes more than a share of a core from the workers; the policy's `ex
 then counts decisions, not queries. The first race of a request that has no decision yet
 (a new deadline, the roadmap just became ready) decides inline.
 
-Which way a policy goes is measured: the cheapest of its first DECISION_COST_SAMPLES inline
-decisions, against DECISION_INLINE_MAX_MS. A policy object is only ever used by one thread at a time (its lock).
+Which way a policy goes is declared (`PolicyBase.decides_ahead`: adaptive) or measured: the
+cheapest of its first DECISION_COST_SAMPLES inline decisions, against DECISION_INLINE_MAX_MS.
+A policy object is only ever used by one thread at a time (its lock).
 """
 
 from __future__ import annotations
@@ -143,7 +144,8 @@ class Decisions:
         # the cheapest of its last decisions: a pause of the process (GIL, scheduler) only
         # ever makes one look dearer, so a cheap policy is never sent ahead by a hiccup
         cheapest = min(e.costs)
-        if e.ahead or (len(e.costs) == e.costs.maxlen and cheapest > DECISION_INLINE_MAX_MS):
+        measured = len(e.costs) == e.costs.maxlen and cheapest > DECISION_INLINE_MAX_MS
+        if e.ahead or policy.decides_ahead or measured:
             if not e.ahead:
                 log.info("policy %s decides ahead (%.1f ms a decision)", policy.name, cheapest)
             e.ahead = True

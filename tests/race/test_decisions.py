@@ -84,3 +84,19 @@ def test_an_expensive_policy_decides_ahead_and_follows_the_statistics():
         assert len(slow.calls) == before + 1 and slow.calls[-1][0] != "decisions"
     finally:
         d.close()
+
+
+def test_a_policy_that_declares_its_cost_decides_ahead_from_its_first_race():
+    """adaptive says its decisions cost milliseconds: only the first race of a request waits
+    for one, instead of the first DECISION_COST_SAMPLES races (5 % of a 100-query stream)."""
+    d = Decisions(TimeToSolutionStats(), seed=1)
+    slow = _Slow()
+    slow.decides_ahead = True
+    rng = np.random.default_rng(0)
+    try:
+        for _ in range(6):
+            d.decide(slow, REQ, rng)
+        assert len(slow.calls) == 1 and d._thread is not None and d.reused == 5
+    finally:
+        d.close()
+    assert make_policy("adaptive").decides_ahead and not make_policy("round-robin").decides_ahead
