@@ -93,7 +93,7 @@ def outlook(
     would make every new configuration re-explore every arm; the broadest context keeps the
     prior (exploration as before). Without it the contexts are alternative regimes, each on
     its own evidence. prior_weight: the optimistic prior atom's weight in the draws (None: the
-    statistics' own); hazard_tail: the draws' tails (statistics.draw_survival_grid)."""
+    statistics' own); hazard_tail: the draws' tails (statistics.draw_survival_grids)."""
     grid = time_grid(deadline_ms)
     blocks, weights = [], []
     names = [c for c, _ in contexts]
@@ -111,12 +111,8 @@ def outlook(
             )[None]
         else:
             n = max(1, round(draws * w))
-            block = np.stack(
-                [
-                    stats.draw_survival_grid(k, c, grid, n, rng, prior_weight, hazard_tail)
-                    for k, c in zip(keys, where, strict=True)
-                ],
-                1,
+            block = stats.draw_survival_grids(
+                list(zip(keys, where, strict=True)), grid, n, rng, prior_weight, hazard_tail
             )
         blocks.append(np.log(np.maximum(block, _S_FLOOR)))
         weights += [w / n] * n

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict, deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -348,43 +349,86 @@ class TimeToSolutionStats:
         prior_weight: float | None = None,
         hazard_tail: bool = False,
     ) -> np.ndarray:
-        """`n` posterior draws of S on `grid` at once (n, len(grid)): the same Dirichlet-
-        weighted KM as `draw_curve`, vectorised over the draws (the hedging objective needs
-        dozens of draws of every arm per decision). prior_weight: the prior atom's weight for
-        these draws (a policy's exploration; None: the configured one). hazard_tail: beyond
-        the last observation S goes on falling at the draw's own hazard (weighted solves over
-        weighted time observed, the prior atom left out) instead of staying flat: an arm
-        censored at an incumbent's fast times is then "slower than those", not "never"."""
-        s = self._series.get((arm, context))
+        """`n` posterior draws of S on `grid` (n, len(grid)): `draw_survival_grids` for one
+        arm."""
+        return self.draw_survival_grids([(arm, context)], grid, n, rng, prior_weight, hazard_tail)[
+            :, 0
+        ]
+
+    def draw_survival_grids(
+        self,
+        pairs: Sequence[tuple[str, str]],
+        grid: np.ndarray,
+        n: int,
+        rng: np.random.Generator,
+        prior_weight: float | None = None,
+        hazard_tail: bool = False,
+    ) -> np.ndarray:
+        """`n` posterior draws of S on an increasing `grid` for each (arm, context) pair at
+        once (n, len(pairs), len(grid)): the Dirichlet-weighted KM of `draw_curve`, read at
+        the grid's points only (the hedging objective needs dozens of draws of every arm per
+        decision).
+
+        The draw is made per grid interval, not per sample: a sum of independent Gamma(a_i)
+        weights is a Gamma(sum a_i), so one Gamma for the events and one for the censorings of
+        each interval (g_j-1, g_j] draws their totals exactly as the per-sample weights would,
+        and its cost no longer grows with the samples kept (it was 1.6 ms an arm at 488
+        samples, a third of a core under a steady query stream). Within an interval its
+        censorings count as at risk for all of its events (the actuarial convention), where
+        the per-sample KM drops one that came first: on a grid 7.5 % apart in time, an
+        error of second order. prior_weight: the prior atom's weight for these draws (a
+        policy's exploration; None: the configured one). hazard_tail: beyond the last
+        observation S goes on falling at the draw's own hazard (weighted solves over weighted
+        time observed, the prior atom left out; a bin's time is its weight times its samples'
+        mean duration) instead of staying flat: an arm censored at an incumbent's fast times
+        is then "slower than those", not "never"."""
         cfg = self.config
         grid = np.asarray(grid, dtype=float)
-        if s is None:  # the prior atom alone: S = 0 from prior_ms on, in every draw
-            return np.broadcast_to(np.where(grid < cfg.prior_ms, 1.0, 0.0), (n, grid.size)).copy()
-        d0, c0, _ = self._arrays(s)
-        d = np.append(d0, cfg.prior_ms)
-        c = np.append(c0, False)
-        real = np.append(np.ones(len(d0), dtype=bool), False)
+        g = grid.size
         atom = cfg.prior_weight if prior_weight is None else prior_weight
-        alpha = np.append(self.weights(arm, context), atom)
-        order = np.argsort(d, kind="stable")
-        d, c, alpha, real = d[order], c[order], alpha[order], real[order]
-        w = rng.gamma(np.broadcast_to(alpha, (n, alpha.size)))
-        uniq, first = np.unique(d, return_index=True)
-        total = np.add.reduceat(w, first, axis=1)
-        events = np.add.reduceat(np.where(c, 0.0, w), first, axis=1)
-        at_risk = np.cumsum(total[:, ::-1], axis=1)[:, ::-1]
+        # per pair, the Gamma parameters of [event bins (g + 1), censored bins (g + 1), atom];
+        # bin j holds the durations in (grid[j-1], grid[j]], bin g those beyond the grid
+        alpha = np.zeros((len(pairs), 2 * g + 3))
+        atom_bin = int(np.searchsorted(grid, cfg.prior_ms, side="left"))
+        mean_d = np.zeros((len(pairs), 2 * g + 2))
+        last = np.full(len(pairs), cfg.prior_ms)
+        prior_only = np.zeros(len(pairs), dtype=bool)
+        for k, (arm, context) in enumerate(pairs):
+            s = self._series.get((arm, context))
+            if s is None:
+                prior_only[k] = True
+                continue
+            d, c, _ = self._arrays(s)
+            a = self.weights(arm, context)
+            col = np.searchsorted(grid, d, side="left") + np.where(c, g + 1, 0)
+            alpha[k, : 2 * g + 2] = np.bincount(col, weights=a, minlength=2 * g + 2)
+            alpha[k, -1] = atom
+            if hazard_tail:
+                ad = np.bincount(col, weights=a * d, minlength=2 * g + 2)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    mean_d[k] = np.where(alpha[k, :-1] > 0, ad / alpha[k, :-1], 0.0)
+            if d.size:
+                last[k] = max(cfg.prior_ms, float(d.max()))
+        w = np.zeros((n, *alpha.shape))
+        live = np.flatnonzero(alpha.ravel() > 0)
+        w.reshape(n, -1)[:, live] = rng.gamma(np.broadcast_to(alpha.ravel()[live], (n, live.size)))
+        events = w[:, :, : g + 1].copy()
+        events[:, :, atom_bin] += w[:, :, -1]
+        total = events + w[:, :, g + 1 : 2 * g + 2]
+        at_risk = np.cumsum(total[:, :, ::-1], axis=2)[:, :, ::-1]
         with np.errstate(divide="ignore", invalid="ignore"):
             factors = np.where(events > 0, 1.0 - events / at_risk, 1.0)
-        values = np.cumprod(np.clip(factors, 0.0, 1.0), axis=1)
-        idx = np.searchsorted(uniq, grid, side="right")
-        out = np.concatenate((np.ones((n, 1)), values), axis=1)[:, idx]
+        out = np.cumprod(np.clip(factors, 0.0, 1.0), axis=2)[:, :, :g]
         if hazard_tail:
-            solved = (np.where(~c & real, w, 0.0)).sum(axis=1)
-            exposure = (np.where(real, w, 0.0) * d).sum(axis=1)
+            real = w[:, :, : 2 * g + 2]
+            solved = real[:, :, : g + 1].sum(axis=2)
+            exposure = (real * mean_d[None]).sum(axis=2)
             with np.errstate(divide="ignore", invalid="ignore"):
                 rate = np.where(exposure > 0, solved / exposure, 0.0)
-            beyond = np.maximum(grid - uniq[-1], 0.0)
-            out = out * np.exp(-rate[:, None] * beyond[None, :])
+            beyond = np.maximum(grid[None, :] - last[:, None], 0.0)
+            out = out * np.exp(-rate[:, :, None] * beyond[None])
+        if prior_only.any():  # the prior atom alone: S = 0 from prior_ms on, in every draw
+            out[:, prior_only] = np.where(grid < cfg.prior_ms, 1.0, 0.0)
         return out
 
     def draw_survival(self, arm: str, context: str, t_ms: float, rng: np.random.Generator) -> float:

@@ -322,3 +322,26 @@ def test_a_hazard_tail_continues_the_drawn_curves_at_the_arms_own_rate():
             "never", "c", grid, 16, np.random.default_rng(2), 0.25, hazard
         )
         assert np.all(never[:, 3:] == never[:, [2]])
+
+
+def test_grid_draws_per_interval_match_the_per_sample_posterior():
+    """draw_survival_grids draws one Gamma per grid interval (the sum of the samples' Gamma
+    weights): on the grid its draws have the distribution of the per-sample Dirichlet KM
+    (draw_curve) to within Monte Carlo error and the actuarial convention's second-order
+    difference, with forgetting weights, ties, censorings, and several arms at once."""
+    from metaplanner.policies.hedging import time_grid
+
+    rng = np.random.default_rng(5)
+    stats = TimeToSolutionStats(StatsConfig(forgetting=0.97, max_samples=300))
+    fill(stats, rng.lognormal(1.5, 0.8, 150), rng.random(150) < 0.4)
+    fill(stats, np.round(rng.exponential(40.0, 60)), rng.random(60) < 0.2, arm="Y")
+    grid = time_grid(1000.0)
+    pairs = [("X", "c"), ("Y", "c"), ("untried", "c")]
+    fast = stats.draw_survival_grids(pairs, grid, 3000, np.random.default_rng(1))
+    assert fast.shape == (3000, 3, grid.size)
+    assert np.all(fast[:, 2] == 0.0)  # the prior atom alone, at prior_ms = 0
+    for k, arm in enumerate(("X", "Y")):
+        slow = np.asarray([stats.draw_curve(arm, "c", rng).at_many(grid) for _ in range(3000)])
+        np.testing.assert_allclose(fast[:, k].mean(axis=0), slow.mean(axis=0), atol=0.01)
+        np.testing.assert_allclose(fast[:, k].std(axis=0), slow.std(axis=0), atol=0.01)
+        assert np.all(np.diff(fast[:, k], axis=1) <= 1e-12)  # every draw is a survival curve
