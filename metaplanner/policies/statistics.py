@@ -262,7 +262,7 @@ class TimeToSolutionStats:
         s = self._series.get((arm, context))
         if not s:
             return (0, 0)
-        cens = sum(1 for x in s.samples if x.censored)
+        cens = int(np.count_nonzero(self._arrays(s)[1]))
         return (len(s.samples) - cens, cens)
 
     def effective_samples(self, arm: str, context: str) -> float:
