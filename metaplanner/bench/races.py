@@ -197,6 +197,7 @@ def run_policy(
         summary["roadmap"] = snap["roadmap"]
         summary["prm_tuning"] = len(snap["prm_tuning"])
         summary["roadmap_queries"] = roadmap_queries
+        summary["cutoff_restarts"] = snap["counters"].get("cutoff_restarts", 0)
         extra = {
             "cancel_latency_ms": list(sup.cancel_latency_ms),
             "overhead_ms": list(sup.overhead_ms),
@@ -364,6 +365,10 @@ def format_report(result: dict[str, Any]) -> str:
                 lines.append(
                     f"{'':<18} roadmap queries connected: {b_ok}/{b_n} before the PRM tuner's "
                     f"first change, {a_ok}/{a_n} after ({p.get('prm_tuning', 0)} changes)"
+                )
+            if p.get("cutoff_restarts"):
+                lines.append(
+                    f"{'':<18} runs cut at their arm's restart cutoff: {p['cutoff_restarts']}"
                 )
         rss = [p["rss_peak_mb"] for p in entry["policies"] if "rss_peak_mb" in p]
         if rss:

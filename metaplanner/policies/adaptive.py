@@ -14,6 +14,7 @@ import numpy as np
 
 from metaplanner.policies.base import AllocationRequest, Job, PolicyBase
 from metaplanner.policies.hedging import Outlook, multisets, n_multisets, outlook
+from metaplanner.policies.restarts import restart_cutoff
 
 if TYPE_CHECKING:
     from metaplanner.policies.statistics import TimeToSolutionStats
@@ -63,6 +64,11 @@ class AdaptiveConfig:
         p95 is the deadline) lower on 7 of 8 scenario-stream pairs in 2 or 3 of the 3 seeds,
         about the same on vishard10's random stream; with 1.0 an arm aged below one sample
         raced on both cores and the one the evidence backed on neither.
+    restarts: True (default) = a solve job whose arm's runtimes are heavy-tailed enough is cut
+        at the cutoff that minimises the expected time to a path and started again with a
+        fresh seed (policies/restarts.py; judged on the informed part of the arm's curve
+        only); the cutoffs go with the decision (`restart_ms`). False = every run goes on to
+        its end.
     hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
         own observed hazard; False (default) = flat to the deadline (an arm whose longest
         run was censored at an incumbent's fast time reads as never solving after it).
@@ -80,6 +86,7 @@ class AdaptiveConfig:
     grow_outlook: bool = True
     explore_weight: float = 0.25
     hazard_tail: bool = False
+    restarts: bool = True
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -233,6 +240,10 @@ class AdaptivePolicy(PolicyBase):
             draws=len(look.weights),
             contexts={c: round(w, 3) for c, w in self._contexts(req, stats)},
         )
+        if cfg.restarts:
+            cutoffs = self._cutoffs(req, stats)
+            if cutoffs:
+                decision["restart_ms"] = cutoffs
         self.last_decision = decision
         if forced:
             log.debug("adaptive: forced exploration of %s in context %s", forced, req.context)
@@ -274,6 +285,21 @@ class AdaptivePolicy(PolicyBase):
         return cands[k]
 
     # -- parts -----------------------------------------------------------------------------
+    @staticmethod
+    def _cutoffs(req: AllocationRequest, stats: TimeToSolutionStats) -> dict[str, float]:
+        """Each arm's restart cutoff [ms] where one pays within the request's deadline, from
+        the narrowest of the request's contexts that has its samples (for the refills too,
+        whichever arm they run)."""
+        out = {}
+        for arm in req.arms:
+            ctx = next((c for c in (req.context, *req.fallbacks) if stats.has_data(arm, c)), None)
+            if ctx is None:
+                continue
+            tau = restart_cutoff(*stats.observations(arm, ctx), req.deadline_ms)
+            if tau is not None:
+                out[arm] = round(tau, 3)
+        return out
+
     @staticmethod
     def _candidates(req: AllocationRequest) -> list[Job]:
         cands = [Job("solve", a) for a in req.arms]

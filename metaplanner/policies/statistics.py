@@ -257,6 +257,15 @@ class TimeToSolutionStats:
         now = self._context_clock[context] if self.config.scope == "context" else s.total_recorded
         return self.config.forgetting ** (now - self._arrays(s)[2])
 
+    def observations(self, arm: str, context: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(durations, censored, forgetting weights) of the kept samples, oldest first
+        (read-only arrays; empty with no data)."""
+        s = self._series.get((arm, context))
+        if not s:
+            return np.empty(0), np.empty(0, dtype=bool), np.empty(0)
+        d, c, _ = self._arrays(s)
+        return d, c, self.weights(arm, context)
+
     def counts(self, arm: str, context: str) -> tuple[int, int]:
         """(events, censored) among the kept samples (unweighted)."""
         s = self._series.get((arm, context))

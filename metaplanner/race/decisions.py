@@ -107,6 +107,14 @@ class Decisions:
         self._unpredicted = None
         return lambda: _info(policy, req, jobs, self.stats)
 
+    @property
+    def restarts(self) -> dict[str, float]:
+        """The restart cutoffs [ms] by arm of the decision `decide` just returned (a policy
+        that predicts may give them: adaptive's `restart_ms`); empty for any other."""
+        if self._unpredicted is not None:
+            return {}
+        return dict(self._last.get("restart_ms") or {})
+
     @last.setter
     def last(self, info: dict[str, Any]) -> None:
         self._unpredicted = None

@@ -56,7 +56,13 @@
    RACE_MAX_REFILLS per race; event job_refill). So does a core that another race freed once
    no query waits (`widen`: the open race with the earliest deadline; job_refill with ended
    None). If no job is left and enough of the deadline
-   is, the policy is asked again for a whole round, with the time that is left.
+   is, the policy is asked again for a whole round, with the time that is left. Restarts: a
+   policy may give an arm a cutoff (adaptive's `restart_ms`, policies/restarts.py, where the
+   arm's runtimes are heavy-tailed enough that a fresh seed is likelier to be quick than a
+   long run is to end): a job of that arm still running at its cutoff is cancelled (its time
+   is censored like a loser's) and the same arm goes out again on its core with a new seed
+   and the time left, with twice the cutoff (each further cut on that core doubles it
+   again: a query whose every run needs longer still gets one; event job_restart).
 8. Timeout. At the deadline the race replies timeout and its jobs are cancelled.
 9. A scene change during a race is applied at once to the supervisor's scene and sent to every
    worker, behind the jobs already sent: running jobs go on against their replica's older
@@ -71,8 +77,8 @@ Events emitted here: race_start {race, id, start, goal, deadline_ms, policy, dec
 jobs} (decision: the jobs chosen and `predicted_p_deadline`, race/decisions.py),
 path_rejected {job, race, solved_at, scene_version}, race_restart {race, scene_version,
 restarts, cancelled}, job_refill {race, worker, ended, job, arm,
-left_ms}, race_end {race, id, status, planner, job, worker, time_ms, overhead_ms, deadline_ms,
-predicted_p_deadline, refills, restarts, tried, error, path, scene_version}, race_recorded {race,
+left_ms}, job_restart {race, worker, ended, job, arm, cutoff_ms, left_ms}, race_end {race, id, status, planner, job, worker, time_ms, overhead_ms, deadline_ms,
+predicted_p_deadline, refills, restarts, cut, tried, error, path, scene_version}, race_recorded {race,
 outcomes, predicted_p_deadline}.
 """
 
@@ -160,7 +166,7 @@ class Races:
         self._resolve, self._later = combiner.resolve, combiner.later
         self.counters, self.latencies = counters, latencies
         self.pending = WaitQueue(max_queued)
-        for k in ("busy", "preempted", "expired_waiting", "stale_restarts"):
+        for k in ("busy", "preempted", "expired_waiting", "stale_restarts", "cutoff_restarts"):
             counters.setdefault(k, 0)
         self.running: list[Race] = []  # started, not replied, not suspended; oldest first
         self.ended_at = 0.0  # perf_counter: the last race replied
@@ -250,7 +256,7 @@ class Races:
         for race in self.running:
             if not race.done:
                 at = min(race.deadline, self.reach.starts_at(race.started, self.scene.version))
-                out = min(out, at)
+                out = min(out, at, *race.cut_at.values())
         return min(out, nxt.deadline) if nxt is not None else out
 
     def policy(self, name: str | None) -> PolicyBase:
@@ -523,6 +529,7 @@ class Races:
             if live and len(live) != alloc.cores:
                 alloc = dataclasses.replace(alloc, cores=len(live))
         jobs = self.decisions.decide(race.policy, alloc, self._rng)
+        race.cutoffs = self.decisions.restarts
         for slot, job in assign(jobs, live, self.arms):
             if job.kind == "roadmap_grow":
                 self._bg.keep_growing(slot)
@@ -560,6 +567,9 @@ class Races:
         run = self._slots.send_job(slot, job, race, message)
         race.jobs[run.job_id] = run
         race.budgets[run.job_id] = remaining
+        cutoff = self._cutoff(race, slot, job)
+        if cutoff is not None and remaining > 2.0 * cutoff:  # room for a second run
+            race.cut_at[run.job_id] = run.sent_at + cutoff / 1000.0
         race.tried.append({"job": run.job_id, "arm": str(job), "worker": slot})
 
     # -- 4. to 7. a job of the race reported ---------------------------------------------
@@ -588,6 +598,7 @@ class Races:
                     }
                 )
         race.jobs.pop(run.job_id, None)
+        race.cut_at.pop(run.job_id, None)
         budget = race.budgets.get(run.job_id)
         if status != Status.SOLVED:  # a bad query is found before its race goes on
             self._settled(race)
@@ -755,6 +766,8 @@ class Races:
                 self.reach.want(version)
             if not race.done and now >= race.deadline:
                 self.timeout(race)
+            elif not race.done and race.cut_at:
+                self._cut_due(race, now)
         for w in self.pending.expired(now):  # their deadline came while they waited
             if w.race is not None:
                 w.race.suspended = False
@@ -776,6 +789,44 @@ class Races:
                 f"no path within {w.req.deadline_ms:.0f} ms ({why})",
             )
             self._reply(w.future, reply)
+
+    @staticmethod
+    def _cutoff(race: Race, slot: int, job: Job) -> float | None:
+        """The job's cutoff [ms]: its arm's, doubled for every job already cut on its core in
+        this race (Luby's doubling: the cutoff fits the arm's runs over every query, and a
+        query whose every run needs longer still gets a run long enough, at a cost of at most
+        the runs cut before it, less than the run that solves)."""
+        tau = race.cutoffs.get(job.arm) if job.kind == "solve" else None
+        return None if tau is None else tau * 2.0 ** race.cuts_on.get(slot, 0)
+
+    def _cut_due(self, race: Race, now: float) -> None:
+        """Step 7's restarts: every job of the race past its cutoff is cancelled and its arm
+        sent again on its core, with a new seed and the time left."""
+        for job_id, at in list(race.cut_at.items()):
+            run = race.jobs.get(job_id)
+            if now < at or run is None or run.cancel_at is not None:
+                continue
+            del race.cut_at[job_id]
+            if (race.deadline - now) * 1000.0 < RACE_MIN_JOB_BUDGET_MS:
+                continue
+            race.restarted.add(job_id)  # its report frees nothing: the core has its successor
+            self._slots.cancel(run)
+            cutoff = self._cutoff(race, run.slot, run.job)
+            race.cut += 1
+            race.cuts_on[run.slot] = race.cuts_on.get(run.slot, 0) + 1
+            self.counters["cutoff_restarts"] += 1
+            self._dispatch(race, run.slot, run.job)
+            if self._obs:
+                self._obs.emit(
+                    "job_restart",
+                    race=race.rid,
+                    worker=run.slot,
+                    ended=job_id,
+                    job=race.tried[-1]["job"],
+                    arm=str(run.job),
+                    cutoff_ms=cutoff,
+                    left_ms=self._left_ms(race),
+                )
 
     def timeout(self, race: Race) -> None:
         self._end_without_path(
