@@ -348,22 +348,6 @@ class TimeToSolutionStats:
             w = rng.gamma(alpha)
         return kaplan_meier(d, c, w)
 
-    def draw_survival_grid(
-        self,
-        arm: str,
-        context: str,
-        grid: np.ndarray,
-        n: int,
-        rng: np.random.Generator,
-        prior_weight: float | None = None,
-        hazard_tail: bool = False,
-    ) -> np.ndarray:
-        """`n` posterior draws of S on `grid` (n, len(grid)): `draw_survival_grids` for one
-        arm."""
-        return self.draw_survival_grids([(arm, context)], grid, n, rng, prior_weight, hazard_tail)[
-            :, 0
-        ]
-
     def draw_survival_grids(
         self,
         pairs: Sequence[tuple[str, str]],

@@ -309,8 +309,10 @@ def test_a_hazard_tail_continues_the_drawn_curves_at_the_arms_own_rate():
     fill(stats, [4.0, 6.0, 8.0, 10.0], [False, True, True, True])  # lost to a faster rival
     fill(stats, [6.0, 8.0], [True, True], arm="never")
     grid = np.asarray([0.0, 5.0, 10.0, 50.0, 200.0, 1000.0])
-    flat = stats.draw_survival_grid("X", "c", grid, 64, np.random.default_rng(1), 0.25)
-    tail = stats.draw_survival_grid("X", "c", grid, 64, np.random.default_rng(1), 0.25, True)
+    flat = stats.draw_survival_grids([("X", "c")], grid, 64, np.random.default_rng(1), 0.25)[:, 0]
+    tail = stats.draw_survival_grids([("X", "c")], grid, 64, np.random.default_rng(1), 0.25, True)[
+        :, 0
+    ]
     np.testing.assert_allclose(tail[:, :3], flat[:, :3])
     assert np.all(flat[:, 3:] == flat[:, [2]])  # flat: "never solves after 10 ms"
     assert np.all(tail[:, 3:] < flat[:, 3:]) and np.median(tail[:, 5]) < 1e-3
@@ -318,9 +320,9 @@ def test_a_hazard_tail_continues_the_drawn_curves_at_the_arms_own_rate():
     # left stays unsolved, the draws spread around it (Dirichlet weights of one solve)
     assert 0.1 < np.median(tail[:, 3] / tail[:, 2]) < 0.6
     for hazard in (False, True):
-        never = stats.draw_survival_grid(
-            "never", "c", grid, 16, np.random.default_rng(2), 0.25, hazard
-        )
+        never = stats.draw_survival_grids(
+            [("never", "c")], grid, 16, np.random.default_rng(2), 0.25, hazard
+        )[:, 0]
         assert np.all(never[:, 3:] == never[:, [2]])
 
 

@@ -27,20 +27,25 @@ def _heavy_history(s, rng: np.random.Generator) -> None:
             s.stats.record(arm, s.context, float(x), False)
 
 
-def test_a_run_past_its_cutoff_is_cut_and_its_arm_started_again(planar):
-    s = trapping_supervisor("adaptive", seed=5)
-    rng = np.random.default_rng(6)
-    _heavy_history(s, rng)
+def _trapped_race(planar, policy: str, deadline_ms: float) -> tuple[list[dict], dict]:
+    """One race with no path (it runs to its deadline) after a heavy-tailed history: its
+    events and the supervisor's counters."""
+    s = trapping_supervisor(policy, seed=5)
+    _heavy_history(s, np.random.default_rng(6))
     events: list[dict] = []
     s.observe(events.append)
     with s:
         trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
         s.update_scene([Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in trap]).result(5)
         start, goal = tuple(planar.start), tuple(planar.goal)
-        rep = s.plan(PlanRequest(start, goal, DEADLINE_MS, id="r")).result(20)
+        rep = s.plan(PlanRequest(start, goal, deadline_ms, id="r")).result(20)
         assert rep.status == Status.TIMEOUT  # no path exists
         assert _wait(lambda: any(e["event"] == "race_recorded" for e in events), 10)
-        counters = s.snapshot()["counters"]
+        return events, s.snapshot()["counters"]
+
+
+def test_a_run_past_its_cutoff_is_cut_and_its_arm_started_again(planar):
+    events, counters = _trapped_race(planar, "adaptive", DEADLINE_MS)
     decision = next(e for e in events if e["event"] == "race_start")["decision"]
     cutoffs = decision["restart_ms"]
     assert set(cutoffs) == set(RACE_DEFAULT_ARMS) and all(5.0 <= t < 40.0 for t in cutoffs.values())
@@ -71,16 +76,7 @@ def test_a_run_past_its_cutoff_is_cut_and_its_arm_started_again(planar):
 
 
 def test_without_restarts_a_run_goes_on_to_the_deadline(planar):
-    s = trapping_supervisor("adaptive:restarts=false", seed=5)
-    rng = np.random.default_rng(6)
-    _heavy_history(s, rng)
-    events: list[dict] = []
-    s.observe(events.append)
-    with s:
-        trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
-        s.update_scene([Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in trap]).result(5)
-        rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 600.0)).result(20)
-        assert rep.status == Status.TIMEOUT
-        assert s.snapshot()["counters"]["cutoff_restarts"] == 0
+    events, counters = _trapped_race(planar, "adaptive:restarts=false", 600.0)
+    assert counters["cutoff_restarts"] == 0
     assert "restart_ms" not in next(e for e in events if e["event"] == "race_start")["decision"]
     assert not [e for e in events if e["event"] == "job_restart"]
