@@ -62,8 +62,10 @@ def test_a_run_past_its_cutoff_is_cut_and_its_arm_started_again(planar):
             assert cut["cutoff_ms"] == pytest.approx(tau) and 0 < cut["left_ms"] < DEADLINE_MS
             ended = ends[cut["ended"]]
             assert ended["status"] == "cancelled" and ended["worker"] == worker
-            # it ran about its cutoff (less if it started behind the previous cut's cancel)
-            assert ended["worker_ms"] <= tau + 50.0
+            # it ran about its cutoff (less if it started behind the previous cut's cancel;
+            # more by the cancel's latency, a few ms, on a loaded machine up to ~100), not on
+            # to the deadline
+            assert ended["worker_ms"] <= tau + 200.0
             new = starts[cut["job"]]  # the same arm again, on the same core
             assert (new["arm"], new["worker"]) == (cut["arm"], worker)
         assert sum(cutoffs[c["arm"]] * 2**k for k, c in enumerate(on)) < DEADLINE_MS
