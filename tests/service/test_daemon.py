@@ -487,9 +487,13 @@ def _scene_of(reply: dict) -> Scene:
     return Scene([obstacle_from_spec(o) for o in specs])
 
 
-def _point_on_path_off_the_ends(planar, scene_reply: dict, path: np.ndarray) -> list[float]:
+def _point_on_path_off_the_ends(
+    planar, scene_reply: dict, path: np.ndarray
+) -> tuple[list[float] | None, dict[str, int]]:
     """Where to move MOVER so that it hits the path but neither end, and an easy path is left
-    (local solves by a one-way and a two-way RRT): the elbow's tip at some waypoint."""
+    (local solves by a one-way and a two-way RRT): the elbow's tip at some waypoint; None
+    when no waypoint fits (a detour whose every tip blocks the easy way too), with the
+    counts of why."""
     from metaplanner.model.geometry import Pose
     from metaplanner.planning.solving import solve
 
@@ -515,9 +519,9 @@ def _point_on_path_off_the_ends(planar, scene_reply: dict, path: np.ndarray) -> 
             solve(world, app.registry().get(arm), planar.start, planar.goal, budget_ms=1000).solved
             for arm in ("RRT-vis", "BiRRT-vis")
         ):
-            return [float(v) for v in tips[i]]
+            return [float(v) for v in tips[i]], skipped
         skipped["no easy path left"] += 1
-    raise AssertionError(f"no point on the path fits: {skipped}, path {path.tolist()}")
+    return None, skipped
 
 
 def test_a_trigger_publishes_a_path_and_moving_an_obstacle_onto_it_publishes_a_new_valid_one(
@@ -526,21 +530,30 @@ def test_a_trigger_publishes_a_path_and_moving_an_obstacle_onto_it_publishes_a_n
     client.update_scene({**MOVER, "pose": {"position": [9.0, 9.0, 0.0]}})  # out of reach
     try:
         with client.paths() as paths:
-            # a long deadline: the replan after the move must not time out on a loaded machine
-            client.trigger(planar.start, planar.goal, "door-1", deadline_ms=10_000)
-            first = paths.get(timeout=30)
-            msgspec.convert(first, m.PathMsg)
-            assert first["trigger_id"] == "door-1" and first["reason"] == "trigger"
-            scene_before = client.scene()
-            assert _valid(planar.robot, scene_before, first["path"])
-            where = _point_on_path_off_the_ends(planar, scene_before, np.asarray(first["path"]))
+            # the planned path is random: once in a while a detour no obstacle can block
+            # without blocking the easy way too (CI saw one); a new trigger plans again
+            for attempt in range(4):
+                trigger_id = f"door-{attempt + 1}"
+                # a long deadline: the replan after the move must not time out on a loaded
+                # machine
+                client.trigger(planar.start, planar.goal, trigger_id, deadline_ms=10_000)
+                first = paths.get(timeout=30)
+                msgspec.convert(first, m.PathMsg)
+                assert first["trigger_id"] == trigger_id and first["reason"] == "trigger"
+                scene_before = client.scene()
+                assert _valid(planar.robot, scene_before, first["path"])
+                path = np.asarray(first["path"])
+                where, skipped = _point_on_path_off_the_ends(planar, scene_before, path)
+                if where is not None:
+                    break
+            assert where is not None, f"no point fits: {skipped}, path {path.tolist()}"
             version = client.update_scene(
                 {"op": "move", "id": MOVER["id"], "pose": {"position": where}}
             )
             again = paths.get(timeout=30)
             scene_now = client.scene()
             assert scene_now["scene_version"] == version
-            assert again["reason"] == "scene_change" and again["trigger_id"] == "door-1"
+            assert again["reason"] == "scene_change" and again["trigger_id"] == trigger_id
             assert again["scene_version"] == version
             assert not _valid(planar.robot, scene_now, first["path"])  # the old path collides now
             assert _valid(planar.robot, scene_now, again["path"])  # the new one does not
