@@ -66,7 +66,7 @@ def restart_cutoff(
     candidates = times[(times >= RESTART_MIN_MS) & (times <= (horizon - cost_ms) / 2)]
     if candidates.size == 0:
         return None
-    run_on = _area(curve, np.asarray([horizon]))[0]
+    run_on = curve.restricted_mean(horizon)
     costs = capped_time_with_cutoffs(curve, candidates, horizon, cost_ms)
     best = int(np.argmin(costs))
     if costs[best] > (1.0 - min_gain) * run_on:
@@ -82,23 +82,13 @@ def capped_time_with_cutoffs(
     tau = np.asarray(cutoffs, dtype=float)
     cycle = tau + cost_ms
     s_tau = curve.at_many(tau)
-    per_run = _area(curve, tau) + cost_ms * s_tau  # one cycle's integral of S_tau
+    per_run = curve.restricted_means(tau) + cost_ms * s_tau  # one cycle's integral of S_tau
     full = np.floor(horizon_ms / cycle)
     with np.errstate(invalid="ignore", divide="ignore"):  # s_tau = 1: every cycle alike
         geometric = np.where(s_tau < 1.0, (1.0 - s_tau**full) / (1.0 - s_tau), full)
     rest = horizon_ms - full * cycle  # the last, partial cycle
-    partial = _area(curve, np.minimum(rest, tau)) + np.maximum(rest - tau, 0.0) * s_tau
+    partial = curve.restricted_means(np.minimum(rest, tau)) + np.maximum(rest - tau, 0.0) * s_tau
     return geometric * per_run + s_tau**full * partial
-
-
-def _area(curve: SurvivalCurve, x: np.ndarray) -> np.ndarray:
-    """The integral of S over [0, x] for each x (S a step function)."""
-    x = np.asarray(x, dtype=float)
-    knots = np.concatenate(([0.0], curve.times))
-    levels = np.concatenate(([1.0], curve.values))
-    cumulative = np.concatenate(([0.0], np.cumsum(np.diff(knots) * levels[:-1])))
-    i = np.searchsorted(knots, x, side="right") - 1
-    return cumulative[i] + (x - knots[i]) * levels[i]
 
 
 def _informed_until(d: np.ndarray, w: np.ndarray, min_at_risk: int) -> float:

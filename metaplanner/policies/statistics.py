@@ -136,7 +136,16 @@ class SurvivalCurve:
 
     def restricted_mean(self, horizon_ms: float) -> float:
         """E[min(time, horizon)] = integral of S over [0, horizon] [ms]."""
-        return restricted_mean_of_product([self], horizon_ms)
+        return float(self.restricted_means(np.asarray([horizon_ms]))[0])
+
+    def restricted_means(self, horizons_ms: np.ndarray) -> np.ndarray:
+        """`restricted_mean` at each of horizons_ms (vectorised; a negative horizon gives 0)."""
+        x = np.maximum(np.asarray(horizons_ms, dtype=float), 0.0)
+        knots = np.concatenate(([0.0], self.times))
+        levels = np.concatenate(([1.0], self.values))
+        cumulative = np.concatenate(([0.0], np.cumsum(np.diff(knots) * levels[:-1])))
+        i = np.searchsorted(knots, x, side="right") - 1
+        return cumulative[i] + (x - knots[i]) * levels[i]
 
 
 def restricted_mean_of_product(curves: list[SurvivalCurve], horizon_ms: float) -> float:
@@ -383,8 +392,8 @@ class TimeToSolutionStats:
         # bin j holds the durations in (grid[j-1], grid[j]], bin g those beyond the grid
         alpha = np.zeros((len(pairs), 2 * g + 3))
         atom_bin = int(np.searchsorted(grid, cfg.prior_ms, side="left"))
-        mean_d = np.zeros((len(pairs), 2 * g + 2))
-        last = np.full(len(pairs), cfg.prior_ms)
+        mean_d = np.zeros((len(pairs), 2 * g + 2))  # hazard_tail: each bin's mean duration
+        last = np.full(len(pairs), cfg.prior_ms)  # hazard_tail: the last observation
         prior_only = np.zeros(len(pairs), dtype=bool)
         for k, (arm, context) in enumerate(pairs):
             s = self._series.get((arm, context))
@@ -400,8 +409,8 @@ class TimeToSolutionStats:
                 ad = np.bincount(col, weights=a * d, minlength=2 * g + 2)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     mean_d[k] = np.where(alpha[k, :-1] > 0, ad / alpha[k, :-1], 0.0)
-            if d.size:
-                last[k] = max(cfg.prior_ms, float(d.max()))
+                if d.size:
+                    last[k] = max(cfg.prior_ms, float(d.max()))
         w = np.zeros((n, *alpha.shape))
         live = np.flatnonzero(alpha.ravel() > 0)
         w.reshape(n, -1)[:, live] = rng.gamma(np.broadcast_to(alpha.ravel()[live], (n, live.size)))

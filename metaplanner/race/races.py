@@ -76,10 +76,10 @@
 Events emitted here: race_start {race, id, start, goal, deadline_ms, policy, decision, started,
 jobs} (decision: the jobs chosen and `predicted_p_deadline`, race/decisions.py),
 path_rejected {job, race, solved_at, scene_version}, race_restart {race, scene_version,
-restarts, cancelled}, job_refill {race, worker, ended, job, arm,
-left_ms}, job_restart {race, worker, ended, job, arm, cutoff_ms, left_ms}, race_end {race, id, status, planner, job, worker, time_ms, overhead_ms, deadline_ms,
-predicted_p_deadline, refills, restarts, cut, tried, error, path, scene_version}, race_recorded {race,
-outcomes, predicted_p_deadline}.
+restarts, cancelled}, job_refill {race, worker, ended, job, arm, left_ms}, job_restart {race,
+worker, ended, job, arm, cutoff_ms, left_ms}, race_end {race, id, status, planner, job, worker,
+time_ms, overhead_ms, deadline_ms, predicted_p_deadline, refills, restarts, cut, tried, error,
+path, scene_version}, race_recorded {race, outcomes, predicted_p_deadline}.
 """
 
 from __future__ import annotations
@@ -812,7 +812,6 @@ class Races:
             race.restarted.add(job_id)  # its report frees nothing: the core has its successor
             self._slots.cancel(run)
             cutoff = self._cutoff(race, run.slot, run.job)
-            race.cut += 1
             race.cuts_on[run.slot] = race.cuts_on.get(run.slot, 0) + 1
             self.counters["cutoff_restarts"] += 1
             self._dispatch(race, run.slot, run.job)

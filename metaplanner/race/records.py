@@ -50,7 +50,6 @@ class Race:
     #: when it is cut (perf_counter)
     cutoffs: dict[str, float] = field(default_factory=dict)
     cut_at: dict[str, float] = field(default_factory=dict)
-    cut: int = 0  # jobs cut at their cutoff and started again
     cuts_on: dict[int, int] = field(default_factory=dict)  # slot -> its jobs cut so far
     #: its deferred start (race/races.py step 1): None once done
     settle: Callable[[], None] | None = None
@@ -103,7 +102,7 @@ def ended(race: Race | None, reply: PlanReply, winner: JobRun | None) -> dict[st
         "predicted_p_deadline": race.decision.get("predicted_p_deadline") if race else None,
         "refills": race.refills if race else 0,
         "restarts": race.restarts if race else 0,
-        "cut": race.cut if race else 0,
+        "cut": sum(race.cuts_on.values()) if race else 0,
         "tried": list(reply.tried),
         "error": reply.error,
         "path": reply.path,
