@@ -181,6 +181,13 @@ TUNER_MAX_CONN_NUMB_RANGE = (3, 30)
 #: (every attempt is one motion check, so even the top costs milliseconds, not seconds).
 TUNER_QUERY_CONN_NUMB_RANGE = (5, 500)
 TUNER_CONN_DIST_FACTOR = 4.0
+#: The roadmap's target size (vertices a ready map grows to in race time, on cores its failed
+#: queries freed): from below any built map (no such growth until queries fail to connect)
+#: to the background's size limit.
+TUNER_TARGET_VERTICES_RANGE = (10, ROADMAP_MAX_VERTICES)
+#: Roadmap queries in `stats`' recent connection rate (prm_queries.recent): the rate the
+#: tuner has reached, beside the counts since its first change.
+TUNER_RECENT_QUERIES = 20
 #: A race whose jobs all failed early runs another round only if this much of its deadline is
 #: left [s]: below it a round could not even be dispatched and answered in time.
 RACE_MIN_ROUND_S = 0.002

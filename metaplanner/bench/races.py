@@ -37,7 +37,6 @@ from metaplanner.policies.allocation import make_policy
 from metaplanner.policies.base import AllocationRequest
 from metaplanner.policies.statistics import TimeToSolutionStats
 from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
-from metaplanner.race.wire import ROADMAP_NOT_READY
 
 DEFAULT_POLICIES = (
     "adaptive",
@@ -149,25 +148,6 @@ def run_policy(
     )
     sup = app.supervisor(cfg)
     predicted: dict[str, float | None] = {}
-    # the background roadmap's queries that answered (connected or not), before the PRM
-    # tuner's first change and after it: [connected, answered]
-    roadmap_queries = {"before_tuning": [0, 0], "after_tuning": [0, 0]}
-
-    def on_event(ev: dict[str, Any]) -> None:
-        if ev.get("kind") == "roadmap_query":
-            connected = ev.get("status") == Status.SOLVED.value
-            failed = ev.get("status") == Status.INFEASIBLE.value and ev.get("message") != (
-                ROADMAP_NOT_READY
-            )
-            if connected or failed:  # what the tuner counts (race/background.py)
-                tuned = sup.tuner is not None and bool(sup.tuner.history)
-                row = roadmap_queries["after_tuning" if tuned else "before_tuning"]
-                row[0] += connected
-                row[1] += 1
-
-    # job ends only: an observer of race starts or ends would change what is measured (the
-    # supervisor then settles each race before its reply; race/races.py)
-    sup.observe(on_event, events=("job_end",))
     sup.start(wait_ready=180)
     try:
         records = []
@@ -196,7 +176,9 @@ def run_policy(
         }
         summary["roadmap"] = snap["roadmap"]
         summary["prm_tuning"] = len(snap["prm_tuning"])
-        summary["roadmap_queries"] = roadmap_queries
+        # what the PRM tuner was told (race/background.py): [connected, told] before its first
+        # change and after, and over the latest queries
+        summary["roadmap_queries"] = snap["prm_queries"]
         summary["cutoff_restarts"] = snap["counters"].get("cutoff_restarts", 0)
         extra = {
             "cancel_latency_ms": list(sup.cancel_latency_ms),
@@ -361,10 +343,12 @@ def format_report(result: dict[str, Any]) -> str:
                 rq.get("before_tuning", (0, 0)),
                 rq.get("after_tuning", (0, 0)),
             )
+            r_ok, r_n = rq.get("recent", (0, 0))
             if b_n or a_n:
                 lines.append(
                     f"{'':<18} roadmap queries connected: {b_ok}/{b_n} before the PRM tuner's "
-                    f"first change, {a_ok}/{a_n} after ({p.get('prm_tuning', 0)} changes)"
+                    f"first change, {a_ok}/{a_n} after ({p.get('prm_tuning', 0)} changes), "
+                    f"{r_ok}/{r_n} of the last {r_n}"
                 )
             if p.get("cutoff_restarts"):
                 lines.append(

@@ -125,7 +125,12 @@ class RrtPrmPolicy(PolicyBase):
         stats: TimeToSolutionStats,
         rng: np.random.Generator,
     ) -> Job | None:
-        """The RRT arm again, whatever ended (a roadmap query answers the same twice)."""
+        """After a roadmap query that did not connect, on a map below its target size: grow
+        the map on that core (the tuner raised the target because queries fail to connect, and
+        the closed loop of a busy client leaves no idle time to grow it in). Otherwise the RRT
+        arm again (a roadmap query answers the same twice)."""
+        if ended.kind == "roadmap_query" and req.roadmap_wants_growth and req.roadmap_arm:
+            return Job("roadmap_grow", req.roadmap_arm)
         return Job("solve", self.rrt_arm) if self.rrt_arm in req.arms else None
 
 

@@ -86,6 +86,8 @@ class AllocationRequest:
     scene_queries_left: queries it would serve before the scene next changes (both from
         race/roadmap_outlook.py, for a roadmap that is not ready); None: not known, a policy
         decides without them.
+    roadmap_wants_growth: the ready roadmap is below its target size (the PRM tuner's
+        `target_vertices`, race/background.py), so a core its failed query freed may grow it.
     """
 
     cores: int
@@ -98,6 +100,7 @@ class AllocationRequest:
     fallbacks: tuple[str, ...] = ()
     roadmap_remaining_ms: float | None = None
     scene_queries_left: float | None = None
+    roadmap_wants_growth: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.cores, bool) or not isinstance(self.cores, int) or self.cores < 1:

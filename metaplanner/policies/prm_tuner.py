@@ -7,12 +7,17 @@ query response time"). So: connection failures densify, slow queries on a big ma
 
 Tuned parameters (names as in the PRM arms' parameter set), in the order a densify tries
 them, the one that decides a query's connection first: `query_conn_numb` (the vertices a
-query tries to attach start and goal to; acts on the next query), `max_conn_dist`
+query tries to attach start and goal to; acts on the next query, and is skipped once it
+reaches the map's size, where more attempts find no more vertices), `target_vertices` (the
+map's target size: a ready map below it grows on cores its failed queries freed; from the
+map's size up, since the start value is below any built map; first when the map is in
+pieces, which more attempts cannot join, together with `max_conn_numb`), `max_conn_dist`
 (PrmMaxConnDist: attachments and later edges), `max_conn_numb` (PrmMaxConnNumb, k: later
 edges) and last `initial_states` (PrmInitialStates: read only when a map is built). The
 tuner only proposes; the supervisor sends a change to the roadmap's worker, which applies it
-to the live map, and keeps feeding outcomes of queries on it. Only a query that failed to
-connect counts as a failure (not a timeout, a map not ready, or a refused path).
+to the live map (the target size stays with the supervisor, race/background.py), and keeps
+feeding outcomes of queries on it. Only a query that failed to connect counts as a failure
+(not a timeout, a map not ready, or a refused path).
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ Number = float | int
 #: Parameters the tuner knows, and whether each is an integer.
 TUNABLE: dict[str, bool] = {
     "query_conn_numb": True,
+    "target_vertices": True,
     "max_conn_dist": False,
     "max_conn_numb": True,
     "initial_states": True,
@@ -43,12 +49,14 @@ class QueryOutcome:
 
     connected: start and goal both reached a common component of the roadmap (False: the
     query failed to connect, whatever the reason). query_ms: the query's time [ms].
-    vertices: roadmap vertices at query time.
+    vertices: roadmap vertices at query time. components: its connected components then (a
+    map in pieces misses queries between them however many vertices a query tries).
     """
 
     connected: bool
     query_ms: float
     vertices: int
+    components: int = 1
 
 
 @dataclass(frozen=True)
@@ -116,11 +124,14 @@ class PrmTuner:
 
     initial: starting values of the parameters to tune (a subset of `TUNABLE`).
     bounds: inclusive (lo, hi) for each of them; values never leave these.
-    Densify (>= densify_failures failures in the window): query_conn_numb x grow_factor; at
-    its upper bound, max_conn_dist x grow_factor; then max_conn_numb + conn_numb_step; then
-    initial_states x grow_factor. Thin (slow queries on a large map, no failure in the
-    window): query_conn_numb and initial_states x shrink_factor and max_conn_numb - 1, but
-    never back to a value at which connections failed (that floor is forgotten by `reset`).
+    Densify (>= densify_failures failures in the window): query_conn_numb x grow_factor while
+    it is below the map's size (the window's largest); else target_vertices to the map's size
+    x grow_factor (when the map has several components: target_vertices and max_conn_numb +
+    conn_numb_step together first, to join them, then query_conn_numb); at their upper bounds, max_conn_dist x grow_factor; then max_conn_numb +
+    conn_numb_step; then initial_states x grow_factor. Thin (slow queries on a large map, no
+    failure in the window): query_conn_numb, target_vertices and initial_states x
+    shrink_factor and max_conn_numb - 1, but never back to a value at which connections
+    failed (that floor is forgotten by `reset`).
     """
 
     def __init__(
@@ -185,20 +196,29 @@ class PrmTuner:
     def _densify(self, failures: int) -> TuningChange | None:
         cfg = self.config
         why = f"{failures} of the last {len(self._window)} queries failed to connect start or goal"
-        for name, up in (
-            ("query_conn_numb", lambda v: v * cfg.grow_factor),
-            ("max_conn_dist", lambda v: v * cfg.grow_factor),
-            ("max_conn_numb", lambda v: v + cfg.conn_numb_step),
-            ("initial_states", lambda v: v * cfg.grow_factor),
-        ):
-            if name not in self._params:
-                continue
-            old = self._params[name]
-            new = self._clamp(name, up(old))
-            if new != old:
-                if TUNABLE[name]:
-                    self._floors[name] = max(self._floors.get(name, old + 1), old + 1)
-                return self._apply({name: new}, f"{why}: densify")
+        size = max(o.vertices for o in self._window)
+        widen = ("query_conn_numb", lambda v: v * cfg.grow_factor if v < size else v)
+        grow = ("target_vertices", lambda v: max(v, size) * cfg.grow_factor)
+        dist = ("max_conn_dist", lambda v: v * cfg.grow_factor)
+        links = ("max_conn_numb", lambda v: v + cfg.conn_numb_step)
+        initial = ("initial_states", lambda v: v * cfg.grow_factor)
+        if self._window[-1].components > 1:  # join the pieces: more vertices, trying more links
+            steps = [(grow, links), (widen,), (dist,), (initial,)]
+        else:
+            steps = [(widen,), (grow,), (dist,), (links,), (initial,)]
+        for step in steps:
+            changes: dict[str, Number] = {}
+            for name, up in step:
+                if name not in self._params:
+                    continue
+                old = self._params[name]
+                new = self._clamp(name, up(old))
+                if new != old:
+                    if TUNABLE[name]:
+                        self._floors[name] = max(self._floors.get(name, old + 1), old + 1)
+                    changes[name] = new
+            if changes:
+                return self._apply(changes, f"{why}: densify")
         return self._at_bounds(f"{why}, but every densifying parameter is at its upper bound")
 
     def _thin(self, slow: int, connected: int, median_v: int) -> TuningChange | None:
@@ -210,6 +230,7 @@ class PrmTuner:
         changes: dict[str, Number] = {}
         for name, down in (
             ("query_conn_numb", lambda v: v * cfg.shrink_factor),
+            ("target_vertices", lambda v: v * cfg.shrink_factor),
             ("initial_states", lambda v: v * cfg.shrink_factor),
             ("max_conn_numb", lambda v: v - 1),
         ):

@@ -4,14 +4,19 @@ While no race runs, slot 0 grows it in jobs of a bounded budget (build first, th
 to a size limit); after a scene change the worker repairs it locally (its next growth job
 re-checks what the change touched) and it counts as not ready until that report. A race may
 also give a core to growth (the policy's roadmap_grow job), or query the map once it is
-ready. The PRM tuner watches the queries' outcomes and retunes the roadmap's parameters on
-the worker, which keeps its map. What the worker reports last is `info`.
+ready. A path another arm found for a query the map could not connect is sent to the map's
+worker to keep (`learn`: the pieces it crosses join). The PRM tuner watches the queries' outcomes and retunes the roadmap's parameters on
+the worker, which keeps its map, and the map's target size here: while a ready map is below
+it, a core that a failed roadmap query freed grows the map (the policy's refill; a busy
+client's closed loop leaves no idle time to grow it in). What the worker reports last is
+`info`.
 
 Events emitted here: prm_retune {old, new, reason}.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any
 
 import msgspec
@@ -22,11 +27,13 @@ from metaplanner.constants import (
     TUNER_INITIAL_STATES_RANGE,
     TUNER_MAX_CONN_NUMB_RANGE,
     TUNER_QUERY_CONN_NUMB_RANGE,
+    TUNER_RECENT_QUERIES,
+    TUNER_TARGET_VERTICES_RANGE,
 )
 from metaplanner.planning.arms import ArmRegistry
 from metaplanner.planning.results import Status
 from metaplanner.policies.base import Job
-from metaplanner.policies.prm_tuner import PrmTuner, QueryOutcome
+from metaplanner.policies.prm_tuner import PrmTuner, QueryOutcome, TuningChange
 from metaplanner.race import wire
 from metaplanner.race.events import Observers
 from metaplanner.race.roadmap_outlook import RoadmapOutlook
@@ -63,8 +70,16 @@ class Background:
         self._slots, self._obs, self._rng = slots, observers, rng
         self.outlook = RoadmapOutlook(chunk_ms)
         self.tuner: PrmTuner | None = None
+        # the size a ready map grows to in race time (the tuner's; 0 without one: idle time only)
+        self.target_vertices = 0
+        #: what the tuner was told: [connected, told] before its first change and after, and
+        #: the latest outcomes (True: connected)
+        self.query_outcomes = {"before_tuning": [0, 0], "after_tuning": [0, 0]}
+        self.recent_outcomes: deque[bool] = deque(maxlen=TUNER_RECENT_QUERIES)
+        self.paths_learned = 0  # paths of other arms sent for the map to keep
         if arm and tune:
-            self.tuner = _make_tuner(registry.get(arm).params(self.params).as_dict())
+            self.tuner = _make_tuner(registry.get(arm).params(self.params).as_dict(), max_vertices)
+            self.target_vertices = int(self.tuner.params["target_vertices"])
 
     @property
     def ready(self) -> bool:
@@ -85,6 +100,19 @@ class Background:
             ),
         )
 
+    def learn(self, path: list[list[float]]) -> None:
+        """A path another arm found for a query the map missed: the map's worker keeps it
+        (race/jobs.py checks its states and motions on its own scene)."""
+        assert self.arm is not None
+        arm = self.arm
+        self._slots.send_job(
+            ROADMAP_SLOT,
+            Job("roadmap_grow", arm),
+            None,
+            lambda jid: wire.RoadmapLearn(job=jid, arm=arm, path=path),
+        )
+        self.paths_learned += 1
+
     def keep_growing(self, slot: int) -> None:
         """A race gave slot a growth job: a growth job already running there goes on; anything
         else there is cancelled first."""
@@ -101,6 +129,12 @@ class Background:
 
     def _wants_work(self) -> bool:
         return not self.ready or int(self.info.get("vertices", 0)) < self.max_vertices
+
+    @property
+    def wants_growth(self) -> bool:
+        """A ready map below its target size (and the size limit): worth a core in race time."""
+        target = min(self.target_vertices, self.max_vertices)
+        return bool(self.arm) and self.ready and int(self.info.get("vertices", 0)) < target
 
     # -- reports ---------------------------------------------------------------------------
     def report(self, result: wire.Result) -> None:
@@ -133,7 +167,8 @@ class Background:
     def observe_query(self, status: Status, query_ms: float, message: str = "") -> None:
         """A roadmap query of a race ended (not cancelled): the tuner may retune. Connected:
         solved; a failure to connect: `infeasible` from the query itself (not "roadmap not
-        ready"); anything else (a timeout, a refused path) says nothing of the parameters."""
+        ready"), told here only once another job of its race found a path (race/races.py);
+        anything else (a timeout, a refused path) says nothing of the parameters."""
         if self.tuner is None:
             return
         if status == Status.SOLVED:
@@ -142,20 +177,34 @@ class Background:
             connected = False
         else:
             return
+        row = self.query_outcomes["after_tuning" if self.tuner.history else "before_tuning"]
+        row[0] += connected
+        row[1] += 1
+        self.recent_outcomes.append(connected)
+        info = self.info
         change = self.tuner.observe(
-            QueryOutcome(connected, query_ms, int(self.info.get("vertices", 0)))
+            QueryOutcome(
+                connected,
+                query_ms,
+                int(info.get("vertices", 0)),
+                max(1, int(info.get("components", 1))),
+            )
         )
         if change is not None:
-            self._retune(change.new)
+            self._retune(change)
 
-    def _retune(self, params: dict[str, Any]) -> None:
-        """Send the tuner's new parameters to the roadmap's worker (it keeps its map)."""
+    def _retune(self, change: TuningChange) -> None:
+        """Send the tuner's new parameters to the roadmap's worker (it keeps its map); the
+        target size is the supervisor's own."""
         assert self.arm is not None
-        old = dict(self.params)
-        self.params.update(params)
-        reason = self.tuner.history[-1].reason if self.tuner and self.tuner.history else ""
-        self._obs.emit("prm_retune", old=old, new=dict(self.params), reason=reason)
-        arm, new = self.arm, dict(params)
+        old = self.in_force()
+        new = {k: v for k, v in change.new.items() if k != "target_vertices"}
+        self.target_vertices = int(change.new.get("target_vertices", self.target_vertices))
+        self.params.update(new)
+        self._obs.emit("prm_retune", old=old, new=self.in_force(), reason=change.reason)
+        if all(change.old.get(k) == v for k, v in new.items()):  # the target alone changed
+            return
+        arm = self.arm
         self._slots.send_job(
             ROADMAP_SLOT,
             Job("roadmap_grow", arm),
@@ -163,29 +212,45 @@ class Background:
             lambda jid: wire.RoadmapRetune(job=jid, arm=arm, params=new),
         )
 
+    def in_force(self) -> dict[str, Any]:
+        """The worker's parameter overrides, and the target size when a tuner sets one."""
+        extra = {"target_vertices": self.target_vertices} if self.tuner else {}
+        return {**self.params, **extra}
+
     def snapshot(self) -> dict[str, Any]:
         return {
             "roadmap": dict(self.info),
             "prm_params": dict(self.params),
+            "prm_target_vertices": self.target_vertices if self.tuner else None,
+            "prm_queries": {
+                **{k: list(v) for k, v in self.query_outcomes.items()},
+                "recent": [sum(self.recent_outcomes), len(self.recent_outcomes)],
+                "paths_learned": self.paths_learned,
+            },
             "prm_tuning": [c.as_dict() for c in self.tuner.history] if self.tuner else [],
             "roadmap_outlook": self.outlook.snapshot() if self.arm else None,
         }
 
 
-def _make_tuner(defaults: dict[str, Any]) -> PrmTuner:
+def _make_tuner(defaults: dict[str, Any], max_vertices: int) -> PrmTuner:
     """The tuner over the roadmap parameters it knows, within constants' ranges (widened to
-    take a configured value outside them: the operator's choice is a valid start)."""
+    take a configured value outside them: the operator's choice is a valid start). The target
+    size starts at its floor (below any built map: no growth in race time until queries fail
+    to connect) and stops at the background's size limit."""
     tunable = {
         k: defaults[k]
         for k in ("query_conn_numb", "max_conn_dist", "max_conn_numb", "initial_states")
         if k in defaults
     }
+    lo, hi = TUNER_TARGET_VERTICES_RANGE
+    tunable["target_vertices"] = lo
     dist = tunable.get("max_conn_dist", 1.0)
     bounds = {
         "query_conn_numb": TUNER_QUERY_CONN_NUMB_RANGE,
         "initial_states": TUNER_INITIAL_STATES_RANGE,
         "max_conn_numb": TUNER_MAX_CONN_NUMB_RANGE,
         "max_conn_dist": (max(1.0, dist / TUNER_CONN_DIST_FACTOR), dist * TUNER_CONN_DIST_FACTOR),
+        "target_vertices": (lo, max(lo, min(hi, max_vertices))),
     }
     return PrmTuner(
         tunable, {k: (min(bounds[k][0], v), max(bounds[k][1], v)) for k, v in tunable.items()}

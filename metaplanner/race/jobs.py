@@ -29,6 +29,7 @@ from metaplanner.race.wire import (
     Result,
     RoadmapGrow,
     RoadmapInfo,
+    RoadmapLearn,
     RoadmapQuery,
     RoadmapRetune,
     SceneApplied,
@@ -186,6 +187,8 @@ class WorkerState:
             out = self._query(job, token)
         elif isinstance(job, RoadmapGrow):
             out = self._grow(job, token)
+        elif isinstance(job, RoadmapLearn):
+            out = self._learn(job)
         else:
             out = self._retune(job)
         return _with(out, worker_ms=(time.perf_counter() - t0) * 1000)
@@ -272,6 +275,25 @@ class WorkerState:
             arm=self.roadmap_arm,
             scene_version=self.scene.version,
             growth=growth,
+            roadmap=self.roadmap_info(),
+        )
+
+    def _learn(self, job: RoadmapLearn) -> Result:
+        """A path for the map to keep (only on a ready map of this scene: one being built or
+        repaired checks its states when it is done anyway, and would keep them unchecked)."""
+        rm = self.roadmap
+        stage = GrowthReport("learn", stop_reason="roadmap not ready: path not kept")
+        if rm is not None and rm.built and not self.pending_repair:
+            report = rm.learn_path(np.asarray(job.path, dtype=float))
+            stage = GrowthReport("learn", solve_time_ms=report.build_time_ms,
+                                 stop_reason=report.stop_reason)  # fmt: skip
+        return Result(
+            job=job.job,
+            kind="roadmap_learn",
+            status=Status.SOLVED,
+            arm=self.roadmap_arm,
+            scene_version=self.scene.version,
+            growth=stage,
             roadmap=self.roadmap_info(),
         )
 

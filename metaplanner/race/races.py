@@ -583,10 +583,12 @@ class Races:
         )
         status = result.status
         if run.job.kind == "roadmap_query" and status != Status.CANCELLED:
-            query_ms = solve.query_time_ms if solve and solve.query_time_ms else duration
-            self._bg.observe_query(status, float(query_ms), result.message)
+            query_ms = float(solve.query_time_ms if solve and solve.query_time_ms else duration)
             if status == Status.INFEASIBLE and result.message != wire.ROADMAP_NOT_READY:
                 race.evidence = result.message  # why the map could not answer: for a timeout
+                race.map_miss_ms = query_ms  # the tuner hears of it if a path is found
+            else:
+                self._bg.observe_query(status, query_ms, result.message)
         for t in race.tried:
             if t.get("job") == run.job_id:
                 t.update(
@@ -658,6 +660,9 @@ class Races:
         race.outcomes.append(JobOutcome(run.job, duration, "solved", race.budgets.get(run.job_id)))
         race.done = True
         self._cancel_jobs(race)  # 5. the losers, before anything else
+        if race.map_miss_ms is not None and run.job.kind == "solve":  # the map missed a path
+            self._bg.observe_query(Status.INFEASIBLE, race.map_miss_ms, race.evidence)
+            self._bg.learn(result.solve.path)
         lat = self.latencies
         lat.add("queued", result.queued_ms)
         lat.add("wire", (received - run.sent_at) * 1000.0 - result.worker_ms - result.queued_ms)
@@ -738,20 +743,26 @@ class Races:
             race.alloc,
             deadline_ms=max(RACE_MIN_JOB_BUDGET_MS, self._left_ms(race)),
             roadmap_ready=ready,
+            roadmap_wants_growth=ready and self._bg.wants_growth,
         )
         running = [r.job for r in race.jobs.values()]
         job = self.decisions.refill(race.policy, alloc, running, ended, self._rng)
         if job is None or (job.kind != "solve" and not ready):
             return False
         race.refills += 1
-        self._dispatch(race, slot, job)
+        if job.kind == "roadmap_grow":  # for later queries: not one of the race's jobs
+            grow = self._bg.grow(slot)
+            jid = grow.job_id
+        else:
+            self._dispatch(race, slot, job)
+            jid = race.tried[-1]["job"]
         if self._obs:
             self._obs.emit(
                 "job_refill",
                 race=race.rid,
                 worker=slot,
                 ended=ended_id,
-                job=race.tried[-1]["job"],
+                job=jid,
                 arm=str(job),
                 left_ms=alloc.deadline_ms,
             )

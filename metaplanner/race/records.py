@@ -41,6 +41,9 @@ class Race:
     distrusted: set[int] = field(default_factory=set)  # slots whose path was a lie
     suspended: bool = False  # preempted: waiting in the queue to resume
     evidence: str = ""  # the roadmap's reason it could not connect start and goal, if it said
+    #: that query's time [ms]: a miss of the tuner's only once another job finds a path (a
+    #: query with no path, or none found in time, says nothing of the map's parameters)
+    map_miss_ms: float | None = None
     contexts: tuple[str, ...] = ()  # where its samples are recorded (race/contexts.py)
     round_started: float = 0.0  # perf_counter: the latest round went out
     restarts: int = 0  # rounds restarted by a scene change (step 9)

@@ -117,6 +117,14 @@ class RoadmapRetune(_Message, tag="roadmap_retune"):
     params: ParamValues
 
 
+class RoadmapLearn(_Message, tag="roadmap_learn"):
+    """A path another arm found for a query the map missed: the map keeps it."""
+
+    job: Text
+    arm: Text
+    path: States
+
+
 class Cancel(_Message, tag="cancel"):
     job: Text
 
@@ -132,11 +140,19 @@ class Shutdown(_Message, tag="shutdown"):
     pass
 
 
-Job = Solve | RoadmapQuery | RoadmapGrow | RoadmapRetune
+Job = Solve | RoadmapQuery | RoadmapGrow | RoadmapRetune | RoadmapLearn
 ToWorker = (
-    Init | Solve | RoadmapQuery | RoadmapGrow | RoadmapRetune | Cancel | SceneUpdate | Shutdown
+    Init
+    | Solve
+    | RoadmapQuery
+    | RoadmapGrow
+    | RoadmapRetune
+    | RoadmapLearn
+    | Cancel
+    | SceneUpdate
+    | Shutdown
 )
-JobKind = Literal["solve", "roadmap_query", "roadmap_grow", "roadmap_retune"]
+JobKind = Literal["solve", "roadmap_query", "roadmap_grow", "roadmap_retune", "roadmap_learn"]
 
 
 def job_kind(job: Job) -> JobKind:
@@ -201,7 +217,7 @@ class SolveReport(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
 class GrowthReport(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """One background roadmap job: which stage ran and what it did."""
 
-    stage: Literal["build", "grow", "repair", "retune"]
+    stage: Literal["build", "grow", "repair", "retune", "learn"]
     solve_time_ms: Millis = 0.0
     stop_reason: Text = ""
     repair_ms: Millis | None = None

@@ -102,6 +102,11 @@ class ReadQueries:
                 "overrides": snap["prm_params"],
                 "roadmap": {k: v for k, v in snap["roadmap"].items() if k != "params"},
                 "tuning": snap["prm_tuning"],
+                # the map's target size (the tuner's: a ready map below it grows on cores its
+                # missed queries freed) and what the tuner heard: [connected, told] before its
+                # first change, after it, over the latest queries; paths kept from other arms
+                "target_vertices": snap.get("prm_target_vertices"),
+                "queries": snap.get("prm_queries"),
                 # what growth in race time would still cost and serve (race/roadmap_outlook.py)
                 "outlook": snap.get("roadmap_outlook"),
             },

@@ -22,7 +22,12 @@ def test_the_command_races_a_policy_and_the_baseline(tmp_path, capsys):
     (entry,) = doc["scenarios"]
     assert [p["policy"] for p in entry["policies"]] == ["fixed:RRT-vis", "ompl-rrtconnect"]
     rq = entry["policies"][0]["roadmap_queries"]  # the tuner's before/after (none raced here)
-    assert rq == {"before_tuning": [0, 0], "after_tuning": [0, 0]}
+    assert rq == {
+        "before_tuning": [0, 0],
+        "after_tuning": [0, 0],
+        "recent": [0, 0],
+        "paths_learned": 0,
+    }
     for p in entry["policies"]:
         assert p["queries"] == 3 and 0 <= p["solved"] <= 3
         assert 0 < p["p50_ms"] <= p["p95_ms"] <= p["p99_ms"] <= p["max_ms"]

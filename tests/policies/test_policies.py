@@ -4,6 +4,7 @@ rules and the PRM tuner."""
 from __future__ import annotations
 
 import ast
+import dataclasses
 import logging
 import math
 from collections import Counter
@@ -420,6 +421,17 @@ def test_rrt_prm_builds_the_roadmap_then_races_its_query():
     assert names(pol.allocate(one, stats, rng)) == ("RRT-vis",)
 
 
+def test_rrt_prm_grows_a_map_below_its_target_on_the_core_a_missed_query_freed():
+    stats, rng = TimeToSolutionStats(), np.random.default_rng(0)
+    pol = RrtPrmPolicy()
+    ready = AllocationRequest(2, 100.0, ("RRT-vis",), "c", "PRM-vis", True)
+    small = dataclasses.replace(ready, roadmap_wants_growth=True)
+    query, rrt = Job("roadmap_query", "PRM-vis"), Job("solve", "RRT-vis")
+    assert pol.refill(small, [rrt], query, stats, rng) == Job("roadmap_grow", "PRM-vis")
+    assert pol.refill(ready, [rrt], query, stats, rng) == rrt  # at its target: the RRT arm
+    assert pol.refill(small, [query], rrt, stats, rng) == rrt  # an RRT run ended: again
+
+
 def test_make_policy_parses_the_cli_names():
     assert isinstance(make_policy("fixed:RRT-vis"), FixedPolicy)
     assert make_policy(" fixed:RRT-vis, RRT-cla ").arms == ("RRT-vis", "RRT-cla")
@@ -516,7 +528,7 @@ def test_connection_failures_densify_up_to_the_bounds(caplog):
     bounds = BOUNDS | {"query_conn_numb": (5, 100)}
     tuner = PrmTuner(START | {"query_conn_numb": 30}, bounds)
     caplog.set_level(logging.INFO, logger="metaplanner.policies.prm_tuner")
-    fail = QueryOutcome(connected=False, query_ms=3.0, vertices=40)
+    fail = QueryOutcome(connected=False, query_ms=3.0, vertices=400)
     assert tuner.observe(fail) is None  # one failure is not yet evidence
     change = tuner.observe(fail)
     assert change is not None
@@ -539,6 +551,33 @@ def test_connection_failures_densify_up_to_the_bounds(caplog):
     assert "at its upper bound" in caplog.text
     assert isinstance(tuner.params["initial_states"], int)
     assert isinstance(tuner.params["max_conn_dist"], float)
+
+
+def test_a_small_map_that_fails_to_connect_gets_a_larger_target_size():
+    """query_conn_numb at the map's size finds no more vertices to attach to: the next
+    densify raises the map's target size from the map's size, and the one after from there."""
+    bounds = BOUNDS | {"query_conn_numb": (5, 500), "target_vertices": (10, 3000)}
+    tuner = PrmTuner(START | {"query_conn_numb": 30, "target_vertices": 10}, bounds)
+    fail = QueryOutcome(False, 1.0, 30)  # a 30-vertex map: every vertex is already tried
+    tuner.observe(fail)
+    change = tuner.observe(fail)
+    assert change is not None and change.new["target_vertices"] == 45
+    assert change.new["query_conn_numb"] == 30
+    tuner.observe(fail)  # the map has not grown yet: the target grows from itself
+    change = tuner.observe(fail)
+    assert change is not None and change.new["target_vertices"] == 68
+    # on a map grown past query_conn_numb, the attachments widen first again
+    tuner.observe(QueryOutcome(False, 1.0, 60))
+    change = tuner.observe(QueryOutcome(False, 1.0, 60))
+    assert change is not None and change.new["query_conn_numb"] == 45
+    assert change.new["target_vertices"] == 68
+    # a map in two pieces: growing it (to join them) comes before trying more vertices
+    split = QueryOutcome(False, 1.0, 60, components=2)
+    tuner.observe(split)
+    change = tuner.observe(split)
+    assert change is not None and change.new["target_vertices"] == 102
+    assert change.new["max_conn_numb"] == 12  # new vertices try more links
+    assert change.new["query_conn_numb"] == 45
 
 
 def test_slow_queries_on_a_big_map_thin_it_and_only_then():
@@ -582,9 +621,8 @@ def test_thinning_never_returns_to_a_density_that_failed():
 
 
 def test_tuner_validates_its_inputs():
-    with pytest.raises(
-        ValueError, match="valid: query_conn_numb, max_conn_dist, max_conn_numb, initial_states"
-    ):
+    valid = "valid: query_conn_numb, target_vertices, max_conn_dist, max_conn_numb, initial_states"
+    with pytest.raises(ValueError, match=valid):
         PrmTuner({"clean_map_rate": 3}, {"clean_map_rate": (0, 9)})
     with pytest.raises(ValueError, match="no bounds"):
         PrmTuner({"initial_states": 40}, {})

@@ -89,3 +89,34 @@ def test_the_outlook_measures_the_growth_that_readied_the_map_build_and_repair_a
     assert bg.snapshot()["roadmap_outlook"]["took_ms"] == {"build": 200.0, "repair": 30.0}
     bg.worker_lost()  # a new worker builds from empty: the build's measure applies
     assert out.remaining_ms() == 200.0
+
+
+def test_missed_queries_on_a_small_whole_map_raise_its_target_size_and_it_wants_growth():
+    """A whole map of 50 vertices whose queries already try 60: the tuner's densify raises
+    the target size (the supervisor's own, nothing sent to the worker), and the map below it
+    wants growth in race time; `stats` shows the target in force and what the tuner heard."""
+    bg = Background(
+        "PRM-vis",
+        {"query_conn_numb": 60},
+        app.registry(),
+        tune=True,
+        chunk_ms=50.0,
+        samples=10,
+        max_vertices=100,
+        slots=None,  # type: ignore[arg-type]  # a target-only change sends nothing
+        observers=Observers(),
+        rng=np.random.default_rng(0),
+    )
+    bg.report(_report(0))
+    assert bg.ready and not bg.wants_growth  # the target starts below any built map
+    bg.observe_query(Status.SOLVED, 2.0)
+    for _ in range(2):
+        bg.observe_query(Status.INFEASIBLE, 1.0, "PRM-vis: start reaches 1 component(s)")
+    assert bg.target_vertices == 75 and bg.wants_growth
+    snap = bg.snapshot()
+    assert snap["prm_target_vertices"] == 75 and "target_vertices" not in snap["prm_params"]
+    assert snap["prm_params"]["query_conn_numb"] == 60
+    assert snap["prm_queries"]["before_tuning"] == [1, 3]
+    assert snap["prm_queries"]["recent"] == [1, 3]
+    bg.observe_query(Status.INFEASIBLE, 1.0, wire.ROADMAP_NOT_READY)  # not the map's miss
+    assert bg.snapshot()["prm_queries"]["after_tuning"] == [0, 0]

@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from metaplanner import app
 from metaplanner.model.scene import Mutation, MutationOp
 from metaplanner.planning.results import Status
@@ -92,3 +94,51 @@ def test_jobs_that_never_ran_or_lost_their_worker_are_no_sample():
     assert outcome(died) == "void"
     failed = wire.Result(job="j4", kind="solve", status=Status.INTERNAL_ERROR, message="boom")
     assert outcome(failed) == "failed"
+
+
+def test_a_path_the_map_missed_is_kept_and_the_same_query_then_connects_on_the_map(planar):
+    """A sparse map (8 states, 2 links each) misses queries the RRT arm solves: the winning
+    path goes to the map's worker, which keeps it, and the same query asked again connects on
+    the map. The tuner is off: what changes the map here is the kept path alone."""
+    s = app.supervisor(
+        SupervisorConfig(
+            "planar-2link-spheres",
+            workers=2,
+            policy="rrt+prm:RRT-cla",
+            roadmap_arm="PRM-cla-10",
+            roadmap_params=(("initial_states", 8), ("max_samp_numb", 8), ("max_conn_numb", 2)),
+            max_roadmap_vertices=8,  # no growth while idle: only kept paths add vertices
+            tune_prm=False,
+            seed=4,
+        )
+    )
+    ends: list[dict] = []
+    rng = np.random.default_rng(2)
+    world = app.world_for(planar)
+    with s:
+        assert _wait(lambda: s.snapshot()["roadmap"].get("ready"), 60)
+        n = s.snapshot()["roadmap"]["vertices"]
+        s.observe(ends.append, events=("job_end",))
+        learned = None
+        for i in range(60):
+            start, goal = (rng.uniform(world.robot.lower, world.robot.upper) for _ in "ab")
+            if not (world.is_valid(start) and world.is_valid(goal)):
+                continue
+            req = PlanRequest(tuple(start), tuple(goal), 2000, id=f"q{i}")
+            if s.plan(req).result(20).status != Status.SOLVED:
+                continue
+            if _wait(lambda: s.snapshot()["prm_queries"]["paths_learned"] >= 1, 0.2):
+                learned = req
+                break
+        assert learned is not None, "the sparse map missed no query the RRT arm solved"
+        assert _wait(lambda: s.snapshot()["roadmap"]["vertices"] > n, 5)
+        on_map = []
+        for k in range(8):  # the RRT arm may win first and cancel the map's query
+            ends.clear()
+            again = PlanRequest(learned.start, learned.goal, 2000, id=f"again{k}")
+            assert s.plan(again).result(20).status == Status.SOLVED
+            _wait(lambda: any(e["kind"] == "roadmap_query" for e in ends), 2)
+            on_map = [e["status"] for e in ends if e["kind"] == "roadmap_query"]
+            if on_map and on_map[0] != "cancelled":
+                break
+        assert on_map == ["solved"], on_map

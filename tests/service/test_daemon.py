@@ -593,6 +593,8 @@ def test_stats_have_arms_allocation_prm_and_counters(client: PlannerClient):
     outlook = st.prm["outlook"]  # the roadmap's growth outlook, measured by this daemon
     assert outlook["queries_left"] >= 1 and outlook["remaining_ms"] >= 0
     assert {"stage", "took_ms"} <= set(outlook)
+    assert st.prm["target_vertices"] >= 1  # the tuner's target size for the map
+    assert {"before_tuning", "after_tuning", "recent", "paths_learned"} <= set(st.prm["queries"])
     c = st.counters
     assert c["queries"] == c["replies"] + 1  # this stats query is the one in flight
     assert c["errors"] >= 1 and c["invalid_messages"] >= 1 and "dropped_triggers" in c

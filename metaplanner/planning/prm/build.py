@@ -12,6 +12,8 @@ interrupts keeps its progress: `run` continues from the same phase, pair and cou
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from metaplanner.constants import PRM_CONNECT_BATCH, PRM_SAME_STATE, PRM_SAMPLE_BATCH
@@ -191,6 +193,25 @@ class Builder:
                     self._exam_last = g.init_comps
                 if (why := stop.reason()) is not None:
                     return why, f"stopped after {drawn} samples", drawn
+
+    def add_path(self, path: np.ndarray, params: PrmParams) -> int:
+        """Each valid state of a path becomes a vertex connected as a new sample is, and each
+        motion between consecutive ones that checks free joins them where nothing else did.
+        Returns the vertices added."""
+        g, radius = self.graph, self._radius(params)
+        ok = self.world.validity(path, stop_at_first=False)
+        index = [self._connect_new(q, params.max_conn_numb, radius) for q in path[ok]]
+        pairs = [(u, v) for u, v in itertools.pairwise(index) if not g.same_component(u, v)]
+        if pairs:
+            u, v = (np.asarray(x) for x in zip(*pairs, strict=True))
+            free = self.world.check_motions(g.V[u], g.V[v])
+            cost = self.world.metric.distances(g.V[u], g.V[v])
+            for a, b, c in zip(
+                u[free].tolist(), v[free].tolist(), cost[free].tolist(), strict=True
+            ):
+                if not g.same_component(a, b):
+                    g.add_edge(a, b, c)
+        return len(index)
 
     def _connect_new(self, q: np.ndarray, k: int, radius: float) -> int:
         """Add a valid state and an edge to each of its k nearest vertices it can reach."""

@@ -151,6 +151,9 @@ class RoadmapGraph:
         self._union(u, v)
         self.version += 1
 
+    def same_component(self, u: int, v: int) -> bool:
+        return self._find(u) == self._find(v)
+
     def _find(self, x: int) -> int:
         p = self.parent
         while p[x] != x:

@@ -109,6 +109,18 @@ class Roadmap:
             )
         return self._report(status, why, drawn, t0, "grow")
 
+    def learn_path(self, path: np.ndarray) -> BuildReport:
+        """Keep a path another planner found for a query this map could not connect (the
+        experience roadmap of OMPL's Thunder, Coleman et al. 2015): its states join the map as
+        new samples do, and its motions join the pieces it crosses, so the next query between
+        them connects. Every state and motion is checked here, on this map's scene."""
+        t0 = time.perf_counter()
+        q = np.asarray(path, dtype=float)
+        if q.ndim != 2 or len(q) == 0 or q.shape[1] != len(self.world.robot.lower):
+            raise ValueError(f"{self.name}: a path of states of the robot's DOF, got {q.shape}")
+        added = self._builder.add_path(q, self.params)
+        return self._report(Status.SOLVED, f"{added} path states added", 0, t0, "learn")
+
     def _report(self, status: Status, why: str, drawn: int, t0: float, stage: str) -> BuildReport:
         ms = (time.perf_counter() - t0) * 1000
         g = self._graph

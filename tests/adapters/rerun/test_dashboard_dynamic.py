@@ -43,10 +43,11 @@ def test_a_real_run_read_back(tmp_path, planar):
     cfg = SupervisorConfig(
         "planar-2link-spheres",
         workers=2,
-        policy="rrt+prm",
+        policy="rrt+prm:RRT-cla",
         roadmap_arm="PRM-cla-5",
-        roadmap_params=(("initial_states", 20), ("max_conn_dist", 2.0)),  # retunes soon
-        max_roadmap_vertices=60,
+        # a sparse map that misses queries the RRT arm solves: the tuner retunes soon
+        roadmap_params=(("initial_states", 8), ("max_samp_numb", 8), ("max_conn_numb", 2)),
+        max_roadmap_vertices=8,
         seed=3,
         reachability=False,  # the trapped goal's races must reach the roadmap's queries
     )
@@ -62,19 +63,23 @@ def test_a_real_run_read_back(tmp_path, planar):
     world = app.world_for(planar)
     try:
         sup.start(wait_ready=120)
-        # the goal trapped for a while: the RRTs cannot reach it, the roadmap's queries fail
-        # and the tuner densifies the PRM (with the goal free, the RRTs win every race first
-        # and the roadmap's queries are cancelled, which tells the tuner nothing)
+        # the goal trapped for a while: the RRT cannot reach it and the roadmap's queries
+        # fail, which tells the tuner nothing (no path was found: maybe there is none)
         trap = trap_mutations(planar, (planar.goal,))
         sup.update_scene(trap).result(30)
-        n = 0
-        while not sup.tuner.history and n < 30:  # real queries until the tuner changes the PRM
+        for n in range(3):
             a = rng.uniform(planar.robot.lower, planar.robot.upper)
             if world.is_valid(a):
-                sup.plan(PlanRequest(tuple(a), tuple(planar.goal), 1500, id=f"q{n}")).result(60)
+                sup.plan(PlanRequest(tuple(a), tuple(planar.goal), 800, id=f"q{n}")).result(60)
+        assert not sup.tuner.history
+        sup.update_scene([Mutation(MutationOp.REMOVE, m.id) for m in trap]).result(30)
+        n = 3
+        while not sup.tuner.history and n < 80:  # queries the map misses and the RRT solves
+            a, b = rng.uniform(planar.robot.lower, planar.robot.upper, (2, 2))
+            if world.is_valid(a) and world.is_valid(b):
+                sup.plan(PlanRequest(tuple(a), tuple(b), 1500, id=f"q{n}")).result(60)
                 n += 1
         assert sup.tuner.history, "no retune"
-        sup.update_scene([Mutation(MutationOp.REMOVE, m.id) for m in trap]).result(30)
         cancelled = []
         sup.observe(
             lambda e: cancelled.extend(
@@ -121,7 +126,7 @@ def test_a_real_run_read_back(tmp_path, planar):
     assert dash.errors == 0 and dash.dropped == 0
     rows, batches, static = _read(rrd)
     retunes = _texts(batches, P.EVENT_RETUNES)
-    assert retunes and "query_conn_numb 30 -> 45" in retunes[0] and "reason: " in retunes[0]
+    assert retunes and "densify (" in retunes[0] and "reason: " in retunes[0]
     workers = _texts(batches, P.EVENT_WORKERS)
     assert any("worker 1 died" in t for t in workers), workers
     assert any("worker 1 respawned" in t for t in workers), workers

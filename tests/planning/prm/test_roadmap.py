@@ -525,3 +525,38 @@ def test_a_rejected_motion_is_removed_from_the_map(built, planar):
     pairs = {(tuple(p), tuple(q)) for p, q in zip(again.path[:-1], again.path[1:], strict=True)}
     assert (tuple(a), tuple(b)) not in pairs and (tuple(b), tuple(a)) not in pairs
     assert rm.reject_motion(planar.start, a) == 0  # start is no vertex: nothing to delete
+
+
+def test_a_learned_path_joins_the_pieces_a_query_could_not_connect(planar):
+    """A map in pieces misses a query another planner solves; the map keeps that planner's
+    path (each state and motion checked on its own world) and the same query connects."""
+    # (without the path kept, the same map misses the same query: queries are deterministic)
+    from metaplanner.planning.arms import ArmRegistry
+    from metaplanner.planning.rrt import rrt_arm_specs
+    from metaplanner.planning.solving import solve
+
+    world = CollisionWorld(planar.robot, planar.scene())
+    sparse = CLA.with_overrides({"initial_states": 8, "max_samp_numb": 8, "max_conn_numb": 2})
+    rm = Roadmap(world, sparse, name="PRM-cla-sparse")
+    rm.build(np.random.default_rng(5), Stop(20.0))
+    assert rm.component_count > 1
+    rng = np.random.default_rng(9)
+    for start, goal in random_valid(world, rng, 80).reshape(40, 2, -1):
+        missed = rm.query(start, goal, rng, Stop(5.0))
+        if missed.status != Status.INFEASIBLE:
+            continue
+        rrt = solve(world, ArmRegistry(rrt_arm_specs()).get("RRT-vis"), start, goal, seed=1)
+        if rrt.status == Status.SOLVED:
+            break
+    else:
+        pytest.fail("no query that the sparse map misses and RRT-vis solves")
+    n = rm.vertex_count
+    report = rm.learn_path(rrt.path)
+    assert report.status == Status.SOLVED and rm.vertex_count == n + len(rrt.path)
+    again = rm.query(start, goal, rng, Stop(5.0))
+    assert again.status == Status.SOLVED, again.message
+    assert_path_ok(world, again.path, start, goal)
+    for a, b in itertools.pairwise(rm.vertices()[n:]):  # every kept state is free
+        assert world.is_valid(a) and world.is_valid(b)
+    with pytest.raises(ValueError, match="DOF"):
+        rm.learn_path(np.zeros((3, 5)))
