@@ -17,6 +17,7 @@ Events emitted here: prm_retune {old, new, reason}.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from typing import Any
 
 import msgspec
@@ -103,15 +104,16 @@ class Background:
     def learn(self, path: list[list[float]]) -> None:
         """A path another arm found for a query the map missed: the map's worker keeps it
         (race/jobs.py checks its states and motions on its own scene)."""
+        self._to_map(lambda jid, arm: wire.RoadmapLearn(job=jid, arm=arm, path=path))
+        self.paths_learned += 1
+
+    def _to_map(self, message: Callable[[str, str], wire.Job]) -> None:
+        """A job for the map's worker that answers no query (a kept path, new parameters)."""
         assert self.arm is not None
         arm = self.arm
         self._slots.send_job(
-            ROADMAP_SLOT,
-            Job("roadmap_grow", arm),
-            None,
-            lambda jid: wire.RoadmapLearn(job=jid, arm=arm, path=path),
+            ROADMAP_SLOT, Job("roadmap_grow", arm), None, lambda jid: message(jid, arm)
         )
-        self.paths_learned += 1
 
     def keep_growing(self, slot: int) -> None:
         """A race gave slot a growth job: a growth job already running there goes on; anything
@@ -204,13 +206,7 @@ class Background:
         self._obs.emit("prm_retune", old=old, new=self.in_force(), reason=change.reason)
         if all(change.old.get(k) == v for k, v in new.items()):  # the target alone changed
             return
-        arm = self.arm
-        self._slots.send_job(
-            ROADMAP_SLOT,
-            Job("roadmap_grow", arm),
-            None,
-            lambda jid: wire.RoadmapRetune(job=jid, arm=arm, params=new),
-        )
+        self._to_map(lambda jid, arm: wire.RoadmapRetune(job=jid, arm=arm, params=new))
 
     def in_force(self) -> dict[str, Any]:
         """The worker's parameter overrides, and the target size when a tuner sets one."""

@@ -5,7 +5,8 @@ starts. An expensive one (adaptive: Thompson draws of every arm's survival curve
 over every multiset of jobs, several milliseconds of Python) would cost each race that much
 before its first job is sent, more than the race itself on an easy scene. Such a policy
 decides ahead instead, on a thread of its own: a race takes the latest decision drawn for its
-request at once, and once a race has been recorded the thread draws the next decision from a
+request at once (or, when none is, for a request that differs only in the roadmap's outlook:
+`Decisions._kin`), and once a race has been recorded the thread draws the next decision from a
 replica of the statistics (the same records, in the same order), for the requests whose
 decision a race has used: never more decisions than races. So decisions lag the
 statistics by the races that end while one is drawn, and under a flood of queries one
@@ -134,8 +135,9 @@ class Decisions:
         e = self._entry(policy)
         key = (id(policy), req)
         if e.ahead:
-            d = self._latest.get(key)
+            d = self._latest.get(key) or self._kin(key)
             if d is not None:
+                self._latest.setdefault(key, d)  # (a kin's: the thread draws this one's own)
                 self.reused += d.taken
                 d.taken, d.asked = True, time.monotonic()
                 self.last = d.info
@@ -201,6 +203,22 @@ class Decisions:
             policy.observe(req, outcomes)
         if self._thread is not None:
             self._inbox.put(item)
+
+    def _kin(self, key: tuple[int, AllocationRequest]) -> _Decision | None:
+        """The newest decision of the same policy for the same request but its roadmap
+        outlook (growth still needed, queries before the scene changes): those change from
+        query to query while a map is not ready, and each new value would otherwise be a
+        decision inline, milliseconds before the race's first job. The outlook only weighs
+        whether a core grows the map; a kin's decision lags it as any decision drawn ahead
+        lags the statistics."""
+        pid, req = key
+        want = _sans_outlook(req)
+        pairs = list(self._latest.items())  # (the thread may add one meanwhile)
+        kin = [d for (p, r), d in pairs if p == pid and _sans_outlook(r) == want]
+        if not kin:
+            return None
+        d = max(kin, key=lambda d: d.epoch)
+        return _Decision(d.jobs, d.info, d.epoch, d.asked, False)
 
     @property
     def size(self) -> int:
@@ -278,6 +296,21 @@ class Decisions:
             self._latest[key] = _Decision(tuple(jobs), info, epoch, d.asked, False)
             self.drawn_ahead += 1
         return time.perf_counter() + DECISION_PAUSE_FACTOR * spent
+
+
+def _sans_outlook(req: AllocationRequest) -> tuple[Any, ...]:
+    """A request as `Decisions._kin` compares it: everything but the roadmap's outlook."""
+    return (
+        req.cores,
+        req.deadline_ms,
+        req.arms,
+        req.context,
+        req.roadmap_arm,
+        req.roadmap_ready,
+        req.regimes,
+        req.fallbacks,
+        req.roadmap_wants_growth,
+    )
 
 
 def _own_info(policy: PolicyBase) -> dict[str, Any] | None:

@@ -279,23 +279,16 @@ class WorkerState:
         )
 
     def _learn(self, job: RoadmapLearn) -> Result:
-        """A path for the map to keep (only on a ready map of this scene: one being built or
-        repaired checks its states when it is done anyway, and would keep them unchecked)."""
+        """A path for the map to keep, checked on this replica's scene; only on a built map
+        that waits for no repair (a build in progress keeps its own order of vertices and
+        pairs; a map waiting for its repair answers no query until it is done)."""
         rm = self.roadmap
         stage = GrowthReport("learn", stop_reason="roadmap not ready: path not kept")
         if rm is not None and rm.built and not self.pending_repair:
             report = rm.learn_path(np.asarray(job.path, dtype=float))
             stage = GrowthReport("learn", solve_time_ms=report.build_time_ms,
                                  stop_reason=report.stop_reason)  # fmt: skip
-        return Result(
-            job=job.job,
-            kind="roadmap_learn",
-            status=Status.SOLVED,
-            arm=self.roadmap_arm,
-            scene_version=self.scene.version,
-            growth=stage,
-            roadmap=self.roadmap_info(),
-        )
+        return self._map_result(job.job, "roadmap_learn", stage)
 
     def _retune(self, job: RoadmapRetune) -> Result:
         """New roadmap parameters (from the PRM tuner): the map is kept and grows on with them."""
@@ -303,13 +296,17 @@ class WorkerState:
         if self.roadmap is not None:
             spec = self.registry.get(self.roadmap_arm)
             self.roadmap.params = spec.params(self.roadmap_params)
+        return self._map_result(job.job, "roadmap_retune", GrowthReport("retune"))
+
+    def _map_result(self, job: str, kind: JobKind, growth: GrowthReport) -> Result:
+        """What a job that changes the map without answering a query reports."""
         return Result(
-            job=job.job,
-            kind="roadmap_retune",
+            job=job,
+            kind=kind,
             status=Status.SOLVED,
             arm=self.roadmap_arm,
             scene_version=self.scene.version,
-            growth=GrowthReport("retune"),
+            growth=growth,
             roadmap=self.roadmap_info(),
         )
 

@@ -4,6 +4,7 @@ its latest decision without calling it, and a recorded race makes the thread dra
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 
@@ -100,3 +101,28 @@ def test_a_policy_that_declares_its_cost_decides_ahead_from_its_first_race():
     finally:
         d.close()
     assert make_policy("adaptive").decides_ahead and not make_policy("round-robin").decides_ahead
+
+
+def test_a_request_differing_only_in_the_roadmap_outlook_takes_its_kins_decision():
+    """While a map is not ready, the growth it still needs and the queries before the next
+    scene change differ from query to query: such a request takes the newest decision of its
+    kin at once, and the thread then draws its own; any other difference decides inline."""
+    d = Decisions(TimeToSolutionStats(), seed=1)
+    slow = _Slow()
+    slow.decides_ahead = True
+    rng = np.random.default_rng(0)
+    base = AllocationRequest(2, 1000.0, REQ.arms, "ctx", "PRM-vis", False, (), (), 256.0, 8.0)
+    try:
+        d.decide(slow, base, rng)
+        assert len(slow.calls) == 1
+        for left in (4.0, 2.0, 1.0):
+            kin = dataclasses.replace(base, scene_queries_left=left, roadmap_remaining_ms=0.0)
+            assert d.decide(slow, kin, rng) == [Job("solve", "A"), Job("solve", "C")]
+        assert len(slow.calls) == 1  # nothing decided inline
+        d.record(slow, base, _outcomes())
+        assert _wait(lambda: d.drawn_ahead >= 4)  # each kin's own, and base's
+        ready = dataclasses.replace(base, roadmap_ready=True)
+        d.decide(slow, ready, rng)  # not a kin: the map is ready
+        assert len(slow.calls) == 6 and slow.calls[-1][0] != "decisions"
+    finally:
+        d.close()
