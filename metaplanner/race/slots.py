@@ -250,8 +250,12 @@ class Slots:
             s.worker.send(wire.Cancel(job=run.job_id))
 
     def cancel_slot(self, i: int) -> None:
+        """Cancel what runs or waits on slot i, but a change to its map (new parameters, a
+        path to keep): it answers no query, takes milliseconds, and lost to the next race's
+        cancel it would leave `stats` showing what the map does not have."""
         for run in self.slots[i].runs():
-            self.cancel(run)
+            if not isinstance(run.msg, wire.RoadmapRetune | wire.RoadmapLearn):
+                self.cancel(run)
 
     def finished(self, i: int, job_id: str) -> JobRun | None:
         """A result arrived for job_id on slot i: it is no longer in flight. None for a job
