@@ -127,8 +127,9 @@ class PrmTuner:
     Densify (>= densify_failures failures in the window): query_conn_numb x grow_factor while
     it is below the map's size (the window's largest); else target_vertices to the map's size
     x grow_factor (when the map has several components: target_vertices and max_conn_numb +
-    conn_numb_step together first, to join them, then query_conn_numb); at their upper bounds, max_conn_dist x grow_factor; then max_conn_numb +
-    conn_numb_step; then initial_states x grow_factor. Thin (slow queries on a large map, no
+    conn_numb_step together first, to join them, then query_conn_numb); at their upper
+    bounds, max_conn_dist x grow_factor; then max_conn_numb + conn_numb_step; then
+    initial_states x grow_factor. Thin (slow queries on a large map, no
     failure in the window): query_conn_numb, target_vertices and initial_states x
     shrink_factor and max_conn_numb - 1, but never back to a value at which connections
     failed (that floor is forgotten by `reset`).

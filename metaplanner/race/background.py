@@ -5,11 +5,11 @@ to a size limit); after a scene change the worker repairs it locally (its next g
 re-checks what the change touched) and it counts as not ready until that report. A race may
 also give a core to growth (the policy's roadmap_grow job), or query the map once it is
 ready. A path another arm found for a query the map could not connect is sent to the map's
-worker to keep (`learn`: the pieces it crosses join). The PRM tuner watches the queries' outcomes and retunes the roadmap's parameters on
-the worker, which keeps its map, and the map's target size here: while a ready map is below
-it, a core that a failed roadmap query freed grows the map (the policy's refill; a busy
-client's closed loop leaves no idle time to grow it in). What the worker reports last is
-`info`.
+worker to keep (`learn`: the pieces it crosses join). The PRM tuner watches the queries'
+outcomes and retunes the roadmap's parameters on the worker, which keeps its map, and the
+map's target size here: while a ready map is below it, a core that a failed roadmap query
+freed grows the map (the policy's refill; a busy client's closed loop leaves no idle time to
+grow it in). What the worker reports last is `info`.
 
 Events emitted here: prm_retune {old, new, reason}.
 """
@@ -175,7 +175,7 @@ class Background:
             return
         if status == Status.SOLVED:
             connected = True
-        elif status == Status.INFEASIBLE and message != ROADMAP_NOT_READY:
+        elif self.is_miss(status, message):
             connected = False
         else:
             return
@@ -194,6 +194,12 @@ class Background:
         )
         if change is not None:
             self._retune(change)
+
+    @staticmethod
+    def is_miss(status: Status, message: str) -> bool:
+        """A roadmap query that answered and could not connect start and goal (not a map that
+        was not ready for the scene)."""
+        return status == Status.INFEASIBLE and message != ROADMAP_NOT_READY
 
     def _retune(self, change: TuningChange) -> None:
         """Send the tuner's new parameters to the roadmap's worker (it keeps its map); the

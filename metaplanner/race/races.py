@@ -584,11 +584,12 @@ class Races:
         status = result.status
         if run.job.kind == "roadmap_query" and status != Status.CANCELLED:
             query_ms = float(solve.query_time_ms if solve and solve.query_time_ms else duration)
-            if status == Status.INFEASIBLE and result.message != wire.ROADMAP_NOT_READY:
+            if self._bg.is_miss(status, result.message):
                 race.evidence = result.message  # why the map could not answer: for a timeout
                 race.map_miss_ms = query_ms  # the tuner hears of it if a path is found
-            else:
-                self._bg.observe_query(status, query_ms, result.message)
+            else:  # (after any reply: a retune is a send)
+                message = result.message
+                self._later(lambda: self._bg.observe_query(status, query_ms, message))
         for t in race.tried:
             if t.get("job") == run.job_id:
                 t.update(
@@ -661,8 +662,7 @@ class Races:
         race.done = True
         self._cancel_jobs(race)  # 5. the losers, before anything else
         if race.map_miss_ms is not None and run.job.kind == "solve":  # the map missed a path
-            self._bg.observe_query(Status.INFEASIBLE, race.map_miss_ms, race.evidence)
-            self._bg.learn(result.solve.path)
+            self._later(lambda: self._map_missed(race, result.solve.path))  # after the reply
         lat = self.latencies
         lat.add("queued", result.queued_ms)
         lat.add("wire", (received - run.sent_at) * 1000.0 - result.worker_ms - result.queued_ms)
@@ -686,6 +686,13 @@ class Races:
         self._reply(race.future, reply, race, run, handed_over)
         self._ended(race)
         self._later(lambda: self._record(race))  # once the reply is out
+
+    def _map_missed(self, race: Race, path: list[list[float]]) -> None:
+        """The race's roadmap query could not connect what a solve then joined: the tuner
+        hears of the miss and the map's worker gets the path to keep."""
+        assert race.map_miss_ms is not None
+        self._bg.observe_query(Status.INFEASIBLE, race.map_miss_ms, race.evidence)
+        self._bg.learn(path)
 
     def _after_failure(self, race: Race, run: JobRun) -> None:
         """Work-conserving: a core whose job ended without a path while the query is open
