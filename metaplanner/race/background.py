@@ -55,6 +55,7 @@ class Background:
         registry: ArmRegistry,
         *,
         tune: bool,
+        keep_paths: bool = True,
         chunk_ms: float,
         samples: int,
         max_vertices: int,
@@ -77,6 +78,7 @@ class Background:
         #: the latest outcomes (True: connected)
         self.query_outcomes = {"before_tuning": [0, 0], "after_tuning": [0, 0]}
         self.recent_outcomes: deque[bool] = deque(maxlen=TUNER_RECENT_QUERIES)
+        self.keep_paths = keep_paths
         self.paths_learned = 0  # paths of other arms sent for the map to keep
         if arm and tune:
             self.tuner = _make_tuner(registry.get(arm).params(self.params).as_dict(), max_vertices)
@@ -90,22 +92,28 @@ class Background:
     def grow(self, slot: int, race: Any = None) -> JobRun:
         """Send one growth job (build, repair or grow, as the worker's map needs)."""
         assert self.arm is not None
-        arm, chunk, samples = self.arm, self.chunk_ms, self.samples
+        arm, chunk, samples, limit = self.arm, self.chunk_ms, self.samples, self.max_vertices
         seed = int(self._rng.integers(2**31))
         return self._slots.send_job(
             slot,
             Job("roadmap_grow", arm),
             race,
             lambda jid: wire.RoadmapGrow(
-                job=jid, arm=arm, budget_ms=chunk, samples=samples, seed=seed
+                job=jid, arm=arm, budget_ms=chunk, samples=samples, seed=seed, max_vertices=limit
             ),
         )
 
-    def learn(self, path: list[list[float]]) -> None:
+    def learn(self, path: list[list[float]]) -> bool:
         """A path another arm found for a query the map missed: the map's worker keeps it
-        (race/jobs.py checks its states and motions on its own scene)."""
+        (race/jobs.py checks its states and motions on its own scene) unless keep_paths is
+        off. The size limit bounds growth, not these: a kept path is a handful of states
+        where the map failed, and the one way to join pieces of a map at its limit. True:
+        sent."""
+        if not self.keep_paths:
+            return False
         self._to_map(lambda jid, arm: wire.RoadmapLearn(job=jid, arm=arm, path=path))
         self.paths_learned += 1
+        return True
 
     def _to_map(self, message: Callable[[str, str], wire.Job]) -> None:
         """A job for the map's worker that answers no query (a kept path, new parameters)."""

@@ -265,7 +265,8 @@ class WorkerState:
             self.roadmap_started = True
             status, growth = report.status, GrowthReport("build", stop_reason=report.stop_reason)
         else:
-            report = rm.grow(rng, stop, job.samples)
+            room = job.samples if job.max_vertices is None else job.max_vertices - rm.vertex_count
+            report = rm.grow(rng, stop, max(0, min(job.samples, room)))
             status, growth = report.status, GrowthReport("grow", stop_reason=report.stop_reason)
         growth = _with(growth, solve_time_ms=(time.perf_counter() - t0) * 1000)
         return Result(

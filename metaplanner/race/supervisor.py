@@ -73,7 +73,9 @@ class SupervisorConfig:
     allocation policy (policies.allocation.make_policy). arms: single-query arms the policy
     may choose. roadmap_arm: the background PRM arm (None: no roadmap). grow_chunk_ms: budget
     of one background roadmap job [ms]. grow_samples: samples per growth job once built.
-    max_roadmap_vertices: background growth stops at this size. tune_prm: run the PRM tuner.
+    max_roadmap_vertices: the map's growth stops at this
+    size. tune_prm: run the PRM tuner. keep_paths: the map keeps the paths other arms found
+    for queries it missed (race/background.py; off: the map holds only its own samples).
     max_queued: plan requests that may wait at once (more are answered busy). max_deadline_ms:
     the longest deadline a request may ask for (longer ones are invalid_request).
     reachability: answer unreachable queries `infeasible` from the scene's grid at resolution
@@ -94,6 +96,7 @@ class SupervisorConfig:
     grow_samples: int = ROADMAP_GROW_SAMPLES
     max_roadmap_vertices: int = ROADMAP_MAX_VERTICES
     tune_prm: bool = True
+    keep_paths: bool = True
     seed: int = 0
     max_queued: int = RACE_MAX_QUEUED
     max_deadline_ms: float = RACE_MAX_DEADLINE_MS
@@ -169,6 +172,7 @@ class Supervisor:
             dict(config.roadmap_params),
             registry,
             tune=config.tune_prm,
+            keep_paths=config.keep_paths,
             chunk_ms=config.grow_chunk_ms,
             samples=config.grow_samples,
             max_vertices=config.max_roadmap_vertices,

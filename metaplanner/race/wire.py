@@ -100,13 +100,17 @@ class RoadmapQuery(_Query, tag="roadmap_query"):
 
 
 class RoadmapGrow(_Message, tag="roadmap_grow"):
-    """Build, repair or grow the background roadmap for at most budget_ms."""
+    """Build, repair or grow the background roadmap for at most budget_ms. A grow draws at
+    most the samples that keep the map within max_vertices (None: no limit): the supervisor's
+    view of the map can lag the worker's (a report from before a scene change), so the limit
+    is held where the map is."""
 
     job: Text
     arm: Text
     budget_ms: Budget
     samples: Annotated[int, msgspec.Meta(ge=1, le=1_000_000)]
     seed: Seed
+    max_vertices: Annotated[int, msgspec.Meta(ge=1, le=100_000_000)] | None = None
 
 
 class RoadmapRetune(_Message, tag="roadmap_retune"):

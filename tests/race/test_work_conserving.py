@@ -8,6 +8,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 
 from metaplanner import app
 from metaplanner.model.scene import Mutation, MutationOp
@@ -96,10 +97,14 @@ def test_jobs_that_never_ran_or_lost_their_worker_are_no_sample():
     assert outcome(failed) == "failed"
 
 
-def test_a_path_the_map_missed_is_kept_and_the_same_query_then_connects_on_the_map(planar):
+@pytest.mark.parametrize("keep_paths", [True, False])
+def test_a_path_the_map_missed_is_kept_and_the_same_query_then_connects_on_the_map(
+    planar, keep_paths
+):
     """A sparse map (8 states, 2 links each) misses queries the RRT arm solves: the winning
     path goes to the map's worker, which keeps it, and the same query asked again connects on
-    the map. The tuner is off: what changes the map here is the kept path alone."""
+    the map. The tuner is off: what changes the map here is the kept path alone. With
+    keep_paths off the map stays as it was and misses the same query again."""
     s = app.supervisor(
         SupervisorConfig(
             "planar-2link-spheres",
@@ -107,38 +112,50 @@ def test_a_path_the_map_missed_is_kept_and_the_same_query_then_connects_on_the_m
             policy="rrt+prm:RRT-cla",
             roadmap_arm="PRM-cla-10",
             roadmap_params=(("initial_states", 8), ("max_samp_numb", 8), ("max_conn_numb", 2)),
-            max_roadmap_vertices=8,  # no growth while idle: only kept paths add vertices
+            max_roadmap_vertices=8,  # idle growth stops at 8: then only kept paths add
             tune_prm=False,
+            keep_paths=keep_paths,
             seed=4,
         )
     )
     ends: list[dict] = []
     rng = np.random.default_rng(2)
     world = app.world_for(planar)
+
+    def on_map() -> list[str]:
+        return [e["status"] for e in ends if e["kind"] == "roadmap_query"]
+
     with s:
-        assert _wait(lambda: s.snapshot()["roadmap"].get("ready"), 60)
+        # built, then grown while idle up to the size limit
+        assert _wait(lambda: s.snapshot()["roadmap"].get("vertices", 0) >= 8, 60)
         n = s.snapshot()["roadmap"]["vertices"]
         s.observe(ends.append, events=("job_end",))
-        learned = None
+        missed = None
         for i in range(60):
             start, goal = (rng.uniform(world.robot.lower, world.robot.upper) for _ in "ab")
             if not (world.is_valid(start) and world.is_valid(goal)):
                 continue
+            ends.clear()
             req = PlanRequest(tuple(start), tuple(goal), 2000, id=f"q{i}")
             if s.plan(req).result(20).status != Status.SOLVED:
                 continue
-            if _wait(lambda: s.snapshot()["prm_queries"]["paths_learned"] >= 1, 0.2):
-                learned = req
+            if _wait(lambda: "infeasible" in on_map(), 0.2):
+                missed = req
                 break
-        assert learned is not None, "the sparse map missed no query the RRT arm solved"
-        assert _wait(lambda: s.snapshot()["roadmap"]["vertices"] > n, 5)
-        on_map = []
+        assert missed is not None, "the sparse map missed no query the RRT arm solved"
+        if keep_paths:
+            assert _wait(lambda: s.snapshot()["roadmap"]["vertices"] > n, 5)
+        else:
+            time.sleep(0.5)  # time for a kept path to arrive, were one sent
+            assert s.snapshot()["roadmap"]["vertices"] == n
+        assert s.snapshot()["prm_queries"]["paths_learned"] == int(keep_paths)
+        seen: list[str] = []
         for k in range(8):  # the RRT arm may win first and cancel the map's query
             ends.clear()
-            again = PlanRequest(learned.start, learned.goal, 2000, id=f"again{k}")
+            again = PlanRequest(missed.start, missed.goal, 2000, id=f"again{k}")
             assert s.plan(again).result(20).status == Status.SOLVED
-            _wait(lambda: any(e["kind"] == "roadmap_query" for e in ends), 2)
-            on_map = [e["status"] for e in ends if e["kind"] == "roadmap_query"]
-            if on_map and on_map[0] != "cancelled":
+            _wait(lambda: bool(on_map()), 2)
+            seen = on_map()
+            if seen and seen[0] != "cancelled":
                 break
-        assert on_map == ["solved"], on_map
+        assert seen == (["solved"] if keep_paths else ["infeasible"]), seen

@@ -1,6 +1,7 @@
 """The worker's job handling in-process (the same WorkerState a worker process runs): solves,
 roadmap build, a scene change followed by the local roadmap repair."""
 
+import msgspec
 import numpy as np
 
 from metaplanner import app
@@ -98,3 +99,21 @@ def test_added_obstacle_is_repaired_too(planar):
     V = ws.roadmap.vertices()
     assert ws.world.validity(V[ws.roadmap.vertex_valid()], stop_at_first=False).all()
     assert ws.world.check_motions(V[edges[:, 0]], V[edges[:, 1]]).all()
+
+
+def test_a_grow_keeps_the_map_within_the_size_limit_it_carries():
+    """The worker holds the limit (the supervisor's view of the map can lag): a grow of a map
+    at the limit adds nothing, one below it adds at most the room left."""
+    ws = _state()
+    while not ws.roadmap_info().ready:
+        ws.run(_grow(2), CancelToken())
+    n = ws.roadmap.vertex_count
+    job = wire.RoadmapGrow(
+        job="g", arm="PRM-vis", budget_ms=10_000, samples=128, seed=3, max_vertices=n
+    )
+    out = ws.run(job, CancelToken())
+    assert out.growth.stage == "grow" and ws.roadmap.vertex_count == n
+    out = ws.run(msgspec.structs.replace(job, max_vertices=n + 5), CancelToken())
+    assert n < ws.roadmap.vertex_count <= n + 5
+    ws.run(msgspec.structs.replace(job, max_vertices=None), CancelToken())
+    assert ws.roadmap.vertex_count > n + 5  # no limit: the samples that were valid

@@ -48,6 +48,7 @@ def test_a_real_run_read_back(tmp_path, planar):
         # a sparse map that misses queries the RRT arm solves: the tuner retunes soon
         roadmap_params=(("initial_states", 8), ("max_samp_numb", 8), ("max_conn_numb", 2)),
         max_roadmap_vertices=8,
+        keep_paths=False,  # a kept path would join the map where it missed: no retune
         seed=3,
         reachability=False,  # the trapped goal's races must reach the roadmap's queries
     )
