@@ -14,6 +14,7 @@ import numpy as np
 
 from metaplanner.model.scene import Scene
 from metaplanner.model.schema import mutation_from_spec, obstacle_from_spec
+from metaplanner.planning import certify
 from metaplanner.planning.cancel import CancelToken, Stop
 from metaplanner.planning.prm.repair import affected, displacement_bound
 from metaplanner.planning.results import PlanResult, Status
@@ -106,13 +107,16 @@ class WorkerState:
         self.changed_ids: set[str] = set()  # added or moved since the roadmap was last valid
 
     def warm_up(self) -> None:
-        """Exercise the collision world once (caches, compiled kernels) before "ready", so the
-        first job does not pay for it."""
+        """Exercise the collision world once (caches, compiled kernels, the path certifier's
+        displacement bounds) before "ready", so the first job does not pay for it: building
+        the certifier alone made the first plan on dfl-door-narrow 27 ms where the next
+        took 1.2."""
         start = np.asarray(self.scenario.start, dtype=float)
         goal = np.asarray(self.scenario.goal, dtype=float)
         self.world.validity(np.stack([start, goal]), stop_at_first=False)
         near = self.world.metric.interpolate(start, goal, np.array([0.01]))[0]
         self.world.check_motion(start, near)
+        certify.path_free(self.world, np.stack([start, near]))
         self.world.reset_counters()
 
     # -- scene -----------------------------------------------------------------------------

@@ -117,3 +117,19 @@ def test_a_grow_keeps_the_map_within_the_size_limit_it_carries():
     assert n < ws.roadmap.vertex_count <= n + 5
     ws.run(msgspec.structs.replace(job, max_vertices=None), CancelToken())
     assert ws.roadmap.vertex_count > n + 5  # no limit: the samples that were valid
+
+
+def test_the_warm_up_builds_the_path_certifier_the_first_job_would_build():
+    """The certifier's displacement bounds took the first plan 27 ms (the next 1.2): a worker
+    builds them before it says ready, and the first job uses that one."""
+    ws = _state()
+    assert ws.world._certifier is None
+    ws.warm_up()
+    built = ws.world._certifier
+    assert built is not None
+    job = wire.Solve(
+        job="s", arm="BiRRT-vis", start=list(ws.scenario.start), goal=list(ws.scenario.goal),
+        budget_ms=5000, seed=3,
+    )  # fmt: skip
+    assert ws.run(job, CancelToken()).status == "solved"
+    assert ws.world._certifier is built
