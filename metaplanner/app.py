@@ -36,6 +36,7 @@ from metaplanner.model.robot import Robot
 from metaplanner.model.scenario import Scenario, load_robot, load_scenario
 from metaplanner.model.scene import Scene
 from metaplanner.planning.arms import ArmRegistry
+from metaplanner.race import stats_file
 from metaplanner.race.environment import RaceEnvironment
 
 if TYPE_CHECKING:  # the race and Zenoh are imported where the daemon is built
@@ -135,6 +136,8 @@ class DaemonConfig:
     share_cores: bool = True
     #: the shared secret remote workers must prove (none: no remote worker is admitted)
     worker_secret_file: Path | None = None
+    #: the statistics kept across restarts (race/stats_file.py; none: every start is cold)
+    stats_file: Path | None = None
 
     def __post_init__(self) -> None:
         if (self.robot_file is None) != (self.scene_file is None):
@@ -162,6 +165,8 @@ class Daemon:
     server: ZenohServer
     dashboard: Dashboard | None
     endpoints: tuple[str, ...]
+    #: samples restored from the stats file (None: no file given, or none there yet)
+    stats_restored: int | None = None
 
     @property
     def scenario(self) -> Scenario:
@@ -202,6 +207,9 @@ def _start_daemon(config: DaemonConfig, stack: ExitStack) -> Daemon:
     zenoh_config = _zenoh_config(config)
     scenario = stack.enter_context(_daemon_scenario(config))
     sup = _daemon_supervisor(config, scenario)
+    restored = None
+    if config.stats_file is not None:  # before the supervisor starts: nothing reads them yet
+        restored = stats_file.load(config.stats_file, sup.scenario.name, sup.stats)
     dashboard = _dashboard(config, sup)  # before the workers start: it observes every race
     if dashboard is not None:
         stack.callback(dashboard.close)
@@ -217,7 +225,10 @@ def _start_daemon(config: DaemonConfig, stack: ExitStack) -> Daemon:
     # workers on other hosts join through <ns>/workers/<id>/... (metaplanner worker)
     remote = RemoteWorkerPool(server.session, namespace, sup, _worker_secret(config))
     stack.callback(remote.close)
-    return Daemon(config, sup, server, dashboard, tuple(listen_endpoints(zenoh_config)))
+    if config.stats_file is not None:  # saved last while the supervisor still runs
+        stack.callback(stats_file.StatsSaver(sup, config.stats_file).close)
+    endpoints = tuple(listen_endpoints(zenoh_config))
+    return Daemon(config, sup, server, dashboard, endpoints, restored)
 
 
 def _worker_secret(config: DaemonConfig) -> bytes | None:

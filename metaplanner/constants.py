@@ -283,6 +283,11 @@ RACE_MAX_QUEUED = 64
 #: (`serve --max-deadline-ms`) [ms]: a minute covers the slowest built-in scenario's hardest
 #: query many times over; the schema's MAX_DEADLINE_MS stays the absolute bound.
 RACE_MAX_DEADLINE_MS = 60_000.0
+#: `serve --stats-file`: the statistics are saved this often while serving, and at shutdown
+#: (a crash loses at most this much of what was learned) [s]
+STATS_SAVE_INTERVAL_S = 60.0
+#: the largest statistics file read (64 contexts of six arms at 512 samples each is ~10 MB)
+STATS_FILE_MAX_BYTES = 64 * 2**20
 #: A waiting query preempts the running race only if its deadline is earlier by more than this
 #: [s]: queries that arrive in deadline order (many clients with one deadline) never preempt,
 #: so the cores are not thrashed by cancels that gain nothing.

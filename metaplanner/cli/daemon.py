@@ -121,6 +121,11 @@ def add_serve(sub: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="shared secret remote workers must prove to get a slot (at least 16 bytes, e.g. `openssl rand -hex 32`); without it no remote worker is admitted",
     )
+    p.add_argument(
+        "--stats-file",
+        metavar="FILE",
+        help="keep the planners' time-to-solution statistics in FILE across restarts: read at start (if there), saved every minute and at shutdown, so a restarted daemon does not explore every arm again (a file of another scenario is an error)",
+    )
     add_dynamic_args(p)
     p.set_defaults(func=cmd_serve)
 
@@ -225,6 +230,13 @@ def cmd_serve(args: argparse.Namespace) -> int:
             f"metaplanner: listening on {where}, namespace {config.namespace!r}; liveliness token {d.alive_key}",
             flush=True,
         )
+        if config.stats_file is not None:
+            kept = (
+                f"{d.stats_restored} samples restored from"
+                if d.stats_restored is not None
+                else "none yet; kept from now on in"
+            )
+            print(f"metaplanner: statistics: {kept} {config.stats_file}", flush=True)
         print("metaplanner: ready (Ctrl-C or SIGTERM to stop)", flush=True)
         try:
             with startup_heap_frozen():  # this process is the daemon's alone
@@ -264,6 +276,7 @@ def _serve_config(
         share_cores=args.share_cores,
         arms=parse_arms(args.arms),
         worker_secret_file=_secret_file(args.worker_secret_file),
+        stats_file=Path(args.stats_file) if args.stats_file else None,
     )
 
 

@@ -15,6 +15,7 @@ Keys: `arm` is the name statistics are kept under (an arm name, or a roadmap que
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections import OrderedDict, deque
 from collections.abc import Sequence
@@ -25,7 +26,9 @@ import numpy as np
 
 __all__ = [
     "Sample",
+    "SeriesState",
     "StatsConfig",
+    "StatsState",
     "SurvivalCurve",
     "TimeToSolutionStats",
     "kaplan_meier",
@@ -47,6 +50,32 @@ class Sample:
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_ms) and self.duration_ms >= 0.0):
             raise ValueError(f"duration_ms must be finite and >= 0, got {self.duration_ms!r}")
+
+
+@dataclass(frozen=True)
+class SeriesState:
+    """One (arm, context)'s kept samples, oldest first, each with its scope's clock at its
+    recording (what its forgetting weight is computed from), and how many it ever got."""
+
+    arm: str
+    context: str
+    samples: tuple[Sample, ...]
+    clocks: tuple[int, ...]
+    total_recorded: int
+
+
+@dataclass(frozen=True)
+class StatsState:
+    """Everything the estimates depend on (`export`, `restore`: a daemon keeps what it
+    learned across restarts, race/stats_file.py): every context with its clock, least
+    recently recorded first, and every series."""
+
+    contexts: tuple[tuple[str, int], ...]
+    series: tuple[SeriesState, ...]
+
+    @property
+    def sample_count(self) -> int:
+        return sum(len(s.samples) for s in self.series)
 
 
 @dataclass(frozen=True)
@@ -436,6 +465,65 @@ class TimeToSolutionStats:
     def draw_survival(self, arm: str, context: str, t_ms: float, rng: np.random.Generator) -> float:
         """One posterior draw of S(t_ms) (see `draw_curve`)."""
         return self.draw_curve(arm, context, rng).at(t_ms)
+
+    def export(self) -> StatsState:
+        """The state, copied (a tuple per series: cheap on the supervisor's thread, whose
+        samples are immutable; turning it into a file is the caller's, elsewhere)."""
+        return StatsState(
+            tuple((ctx, self._context_clock.get(ctx, 0)) for ctx in self._arms),
+            tuple(
+                SeriesState(arm, ctx, tuple(s.samples), tuple(s.clocks), s.total_recorded)
+                for ctx, arms in self._arms.items()
+                for arm in sorted(arms)
+                if (s := self._series.get((arm, ctx))) is not None
+            ),
+        )
+
+    def restore(self, state: StatsState) -> None:
+        """Replace every sample with `state`'s (its newest max_contexts contexts and
+        max_samples per series). A state no `export` could give (a series of an unlisted
+        context, clocks out of order or beyond their context's, counts that disagree) is a
+        ValueError, and nothing changes."""
+        cfg = self.config
+        contexts = dict(state.contexts[-cfg.max_contexts :])
+        if len(contexts) != len(state.contexts[-cfg.max_contexts :]):
+            raise ValueError("statistics: a context is listed twice")
+        series: dict[tuple[str, str], _Series] = {}
+        for st in state.series:
+            if st.context not in contexts:
+                if any(c == st.context for c, _ in state.contexts):
+                    continue  # a context beyond max_contexts: forgotten
+                raise ValueError(f"statistics: {st.arm!r} has samples of an unlisted context")
+            if (st.arm, st.context) in series:
+                raise ValueError(f"statistics: {st.arm!r} listed twice in {st.context!r}")
+            n = len(st.samples)
+            if n == 0 or len(st.clocks) != n or st.total_recorded < n:
+                raise ValueError(
+                    f"statistics: {st.arm!r} in {st.context!r}: {n} samples, "
+                    f"{len(st.clocks)} clocks, {st.total_recorded} recorded"
+                )
+            now = contexts[st.context] if cfg.scope == "context" else st.total_recorded
+            clocks = list(st.clocks)
+            if (
+                clocks[0] < 1
+                or clocks[-1] > now
+                or any(b < a for a, b in itertools.pairwise(clocks))
+            ):
+                raise ValueError(
+                    f"statistics: {st.arm!r} in {st.context!r}: clocks not in 1..{now} in order"
+                )
+            k = cfg.max_samples
+            series[(st.arm, st.context)] = _Series(
+                deque(st.samples, maxlen=k), deque(clocks, maxlen=k), st.total_recorded
+            )
+        self._series = series
+        self._context_clock = dict(contexts)
+        self._arms = OrderedDict((c, set()) for c in contexts)
+        for arm, ctx in series:
+            self._arms[ctx].add(arm)
+        for ctx in [c for c, arms in self._arms.items() if not arms]:
+            del self._arms[ctx]
+            del self._context_clock[ctx]
 
     def keys(self) -> list[tuple[str, str]]:
         """Every (arm, context) with data."""

@@ -151,3 +151,39 @@ def test_serve_races_the_arms_it_is_given_ompl_included():
     finally:
         assert d.stop(signal.SIGTERM) == 0, d.output()
     assert "leaked" not in d.output(), d.output()[-3000:]
+
+
+def test_a_restarted_daemon_keeps_its_statistics_in_the_stats_file(tmp_path, capsys):
+    """`serve --stats-file`: the races' statistics are saved at shutdown and restored at the
+    next start (the same counts in `stats`, what the policy decides from), the daemon saying
+    so; a file of another scenario stops `serve` with one line and exit code 2."""
+    path = tmp_path / "stats.json"
+    args = ("--scenario", "planar-2link-spheres", "--workers", "1", "--stats-file", str(path))
+    d = start_daemon(*args)
+    try:
+        with d.client() as c:
+            c.wait_alive(10)
+            sc = c.scene()
+            for _ in range(3):
+                assert c.plan(sc["start"], sc["goal"], deadline_ms=5000)["status"] == "solved"
+            time.sleep(0.3)  # the last race is recorded once its reply is out
+            learned = c.stats()["arms"]["contexts"]["planar-2link-spheres"]
+    finally:
+        assert d.stop(signal.SIGINT) == 0, d.output()
+    assert "statistics: none yet; kept from now on in" in d.output()
+    assert sum(a["events"] + a["censored"] for a in learned.values()) >= 3
+    d = start_daemon(*args)
+    try:
+        with d.client() as c:
+            c.wait_alive(10)
+            restored = c.stats()["arms"]["contexts"]["planar-2link-spheres"]
+    finally:
+        assert d.stop(signal.SIGTERM) == 0, d.output()
+    assert "samples restored from" in d.output()
+    counts = {arm: (a["events"], a["censored"]) for arm, a in restored.items()}
+    assert counts == {arm: (a["events"], a["censored"]) for arm, a in learned.items()}
+    listen = ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    assert main(["serve", *listen, "--scenario", "dfl-door-narrow", "--stats-file", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "statistics of scenario 'planar-2link-spheres', not 'dfl-door-narrow'" in err
+    assert err.count("\n") == 1

@@ -4,6 +4,7 @@ the posterior draw, the prior, memory bounds and the snapshot."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 
@@ -12,6 +13,7 @@ import pytest
 
 from metaplanner.policies.statistics import (
     StatsConfig,
+    StatsState,
     SurvivalCurve,
     TimeToSolutionStats,
     kaplan_meier,
@@ -347,3 +349,73 @@ def test_grid_draws_per_interval_match_the_per_sample_posterior():
         np.testing.assert_allclose(fast[:, k].mean(axis=0), slow.mean(axis=0), atol=0.01)
         np.testing.assert_allclose(fast[:, k].std(axis=0), slow.std(axis=0), atol=0.01)
         assert np.all(np.diff(fast[:, k], axis=1) <= 1e-12)  # every draw is a survival curve
+
+
+def _learned(seed: int = 0, config: StatsConfig | None = None) -> TimeToSolutionStats:
+    rng = np.random.default_rng(seed)
+    st = TimeToSolutionStats(config)
+    for i in range(300):
+        ctx = ("scene@a", "scene@b")[i % 2]
+        for arm, scale in (("fast", 5.0), ("slow", 20.0)):
+            t = float(rng.exponential(scale))
+            for c in (ctx, "scene"):
+                st.record(arm, c, min(t, 30.0), t > 30.0)
+    return st
+
+
+@pytest.mark.parametrize("scope", ["context", "arm"])
+def test_an_exported_state_restored_gives_the_same_estimates_and_draws(scope):
+    """What a daemon restarted with its statistics file decides from: the same samples,
+    forgetting weights, curves and posterior draws as before the restart."""
+    cfg = StatsConfig(scope=scope, max_samples=100)
+    before = _learned(config=cfg)
+    after = TimeToSolutionStats(cfg)
+    after.restore(before.export())
+    keys = sorted(before.keys())
+    assert sorted(after.keys()) == keys and after.contexts() == before.contexts()
+    for arm, ctx in keys:
+        assert after.samples(arm, ctx) == before.samples(arm, ctx)
+        assert np.array_equal(after.weights(arm, ctx), before.weights(arm, ctx))
+        assert after.quantile(arm, ctx, 0.9) == before.quantile(arm, ctx, 0.9)
+        a = after.draw_curve(arm, ctx, np.random.default_rng(1))
+        b = before.draw_curve(arm, ctx, np.random.default_rng(1))
+        assert np.array_equal(a.at_many(np.arange(40.0)), b.at_many(np.arange(40.0)))
+    assert after.snapshot() == before.snapshot()
+    # and it goes on learning from where it was
+    for s in (before, after):
+        s.record("fast", "scene", 1.0, False)
+    assert np.array_equal(after.weights("fast", "scene"), before.weights("fast", "scene"))
+
+
+def test_a_restore_keeps_the_newest_contexts_and_samples_it_has_room_for():
+    small = StatsConfig(max_samples=10, max_contexts=2)
+    big = TimeToSolutionStats(StatsConfig(max_samples=50))
+    for i, ctx in enumerate(("old", "mid", "new")):
+        for k in range(20):
+            big.record("a", ctx, float(10 * i + k), False)
+    st = TimeToSolutionStats(small)
+    st.restore(big.export())
+    assert st.contexts() == ["mid", "new"]
+    assert [x.duration_ms for x in st.samples("a", "new")] == [float(20 + k) for k in range(10, 20)]
+
+
+def test_a_state_no_export_could_give_is_refused_and_nothing_changes():
+    st = _learned()
+    good = st.export()
+    snap = st.snapshot()
+    s0 = good.series[0]
+    bad = [
+        StatsState(good.contexts, (dataclasses.replace(s0, context="elsewhere"),)),
+        StatsState(good.contexts, (dataclasses.replace(s0, clocks=s0.clocks[:-1]),)),
+        StatsState(good.contexts, (dataclasses.replace(s0, clocks=s0.clocks[::-1]),)),
+        StatsState(good.contexts, (dataclasses.replace(s0, total_recorded=1),)),
+        StatsState(good.contexts, (s0, s0)),
+        StatsState(good.contexts + good.contexts[:1], good.series),
+        StatsState(((s0.context, 1),), (s0,)),  # clocks beyond their context's
+    ]
+    for state in bad:
+        with pytest.raises(ValueError, match="statistics: "):
+            TimeToSolutionStats().restore(state)
+        with pytest.raises(ValueError):
+            st.restore(state)
+        assert st.snapshot() == snap
