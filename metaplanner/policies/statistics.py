@@ -232,6 +232,9 @@ class _Series:
     #: reads every series dozens of times: converting 512 samples each time was a tenth of
     #: the daemon's GIL time under load)
     _arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    #: its last `export`, until the next recording (a daemon saving every minute copies only
+    #: the series that changed: the copy of 64 full contexts took 18 ms on the state thread)
+    _exported: SeriesState | None = field(default=None, repr=False)
 
 
 class TimeToSolutionStats:
@@ -270,7 +273,7 @@ class TimeToSolutionStats:
         s.samples.append(sample)
         s.clocks.append(clock if self.config.scope == "context" else s.total_recorded + 1)
         s.total_recorded += 1
-        s._curve = s._arrays = None
+        s._curve = s._arrays = s._exported = None
         return sample
 
     def clear_context(self, context: str) -> None:
@@ -467,17 +470,24 @@ class TimeToSolutionStats:
         return self.draw_curve(arm, context, rng).at(t_ms)
 
     def export(self) -> StatsState:
-        """The state, copied (a tuple per series: cheap on the supervisor's thread, whose
-        samples are immutable; turning it into a file is the caller's, elsewhere)."""
+        """The state, copied (a tuple per series that changed since the last export, the
+        same object for the others: cheap on the supervisor's thread; the samples are
+        immutable; turning it into a file is the caller's, elsewhere)."""
         return StatsState(
             tuple((ctx, self._context_clock.get(ctx, 0)) for ctx in self._arms),
             tuple(
-                SeriesState(arm, ctx, tuple(s.samples), tuple(s.clocks), s.total_recorded)
+                self._export(arm, ctx, s)
                 for ctx, arms in self._arms.items()
                 for arm in sorted(arms)
                 if (s := self._series.get((arm, ctx))) is not None
             ),
         )
+
+    @staticmethod
+    def _export(arm: str, ctx: str, s: _Series) -> SeriesState:
+        if s._exported is None:
+            s._exported = SeriesState(arm, ctx, tuple(s.samples), tuple(s.clocks), s.total_recorded)
+        return s._exported
 
     def restore(self, state: StatsState) -> None:
         """Replace every sample with `state`'s (its newest max_contexts contexts and

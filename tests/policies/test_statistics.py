@@ -419,3 +419,13 @@ def test_a_state_no_export_could_give_is_refused_and_nothing_changes():
         with pytest.raises(ValueError):
             st.restore(state)
         assert st.snapshot() == snap
+
+
+def test_an_export_copies_only_the_series_recorded_into_since_the_last():
+    st = _learned()
+    first = {(s.arm, s.context): s for s in st.export().series}
+    st.record("fast", "scene@a", 2.0, False)
+    again = {(s.arm, s.context): s for s in st.export().series}
+    changed = {k for k in first if again[k] is not first[k]}
+    assert changed == {("fast", "scene@a")}
+    assert again[("fast", "scene@a")].samples[-1].duration_ms == 2.0
