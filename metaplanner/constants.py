@@ -68,6 +68,9 @@ CERTIFY_START_FACTOR = 0.25
 #: 1/16,384 of the first, micrometres on the built-in scenes) the pad is the margin itself
 #: and a step still unproved comes within about the margin of an obstacle (refused).
 CERTIFY_LEVELS = 8
+#: States one batch of the padded certified check scans before it looks at its cancel flag
+#: (a cancelled job's refused path scanned for hundreds of ms after its race was won).
+CERTIFY_SCAN_CHUNK = 4096
 
 #: Dense re-validation of every returned path: steps at resolution / DENSE_FACTOR, no SamPP
 #: skipping. 2 halves the step of the planners' own checks, so a collision that SamPP's rule

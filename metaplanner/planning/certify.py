@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -37,6 +38,7 @@ from metaplanner.constants import (
     CERTIFY_MARGIN_M,
     CERTIFY_MAX_STATES,
     CERTIFY_QUICK_FACTOR,
+    CERTIFY_SCAN_CHUNK,
     CERTIFY_START_FACTOR,
     DENSE_FACTOR,
 )
@@ -275,9 +277,15 @@ class Certifier:
         steps = np.abs(self.world.metric.diff(a, b)) @ self.part_bounds
         return steps.max(axis=-1, initial=0.0)
 
-    def path_free(self, path: np.ndarray, max_states: int = CERTIFY_MAX_STATES) -> bool:
+    def path_free(
+        self,
+        path: np.ndarray,
+        max_states: int = CERTIFY_MAX_STATES,
+        cancelled: Callable[[], bool] | None = None,
+    ) -> bool:
         """The continuous motion along `path` is free with CERTIFY_MARGIN_M to spare (module
-        docstring); False also when it cannot be proved within `max_states` states."""
+        docstring); False also when it cannot be proved within `max_states` states, or when
+        `cancelled()` turns true (checked between batches: a job's loser stops)."""
         path = np.atleast_2d(np.asarray(path, dtype=float))
         w, metric = self.world, self.world.metric
         if len(path) == 0 or not all(w.robot.in_bounds(p) for p in path):
@@ -294,16 +302,24 @@ class Certifier:
         self.states = len(q)
         if np.any(c <= 0.0):
             return False
-        return self._bisect(q[:-1], q[1:], c[:-1], c[1:], max_states)
+        return self._bisect(q[:-1], q[1:], c[:-1], c[1:], max_states, cancelled)
 
     def _bisect(
-        self, a: np.ndarray, b: np.ndarray, ca: np.ndarray, cb: np.ndarray, max_states: int
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        ca: np.ndarray,
+        cb: np.ndarray,
+        max_states: int,
+        cancelled: Callable[[], bool] | None = None,
     ) -> bool:
         """Split every motion whose ends' clearances do not cover its travel at its midpoint
         until all do (module docstring)."""
         w, metric = self.world, self.world.metric
         margin = 2.0 * CERTIFY_MARGIN_M
         while len(a):
+            if cancelled is not None and cancelled():
+                return False
             d = self.travel(a, b)
             bad = ca + cb <= d + margin
             if not bad.any():
@@ -402,9 +418,16 @@ class PaddedCertifier:
         core.follow(self.core)
         return core
 
-    def path_free(self, path: np.ndarray, max_states: int = CERTIFY_MAX_STATES) -> bool:
+    def path_free(
+        self,
+        path: np.ndarray,
+        max_states: int = CERTIFY_MAX_STATES,
+        cancelled: Callable[[], bool] | None = None,
+    ) -> bool:
         """The continuous motion along `path` is free (class docstring); False also when it
-        cannot be proved within `max_states` states."""
+        cannot be proved within `max_states` states, or when `cancelled()` turns true
+        (checked between batches of CERTIFY_SCAN_CHUNK states: a refused path was hundreds of
+        ms of scans that a cancelled job's core spent after its race was won)."""
         from metaplanner.planning.collision.core import FREE
 
         path = np.atleast_2d(np.asarray(path, dtype=float))
@@ -421,7 +444,7 @@ class PaddedCertifier:
             return bool(w.is_valid(path[0]))
         grown = self._world_grown()
         if grown == 0 or self._self_grown == 0:
-            ok = self.exact.path_free(path, max_states)
+            ok = self.exact.path_free(path, max_states, cancelled)
             self.exact_states = self.exact.states
             return ok
         a, b = path[:-1], path[1:]
@@ -437,7 +460,11 @@ class PaddedCertifier:
             j = np.arange(len(piece)) - first[piece]
             q = np.ascontiguousarray(metric.wrap(a[piece] + (j / n[piece])[:, None] * d[piece]))
             codes = np.zeros(len(q), dtype=np.int64)
-            core.scan_states(q, np.arange(len(q)), 0, False, codes)
+            for i in range(0, len(q), CERTIFY_SCAN_CHUNK):
+                if cancelled is not None and cancelled():
+                    return False
+                part = q[i : i + CERTIFY_SCAN_CHUNK]
+                core.scan_states(part, np.arange(len(part)), 0, False, codes[i : i + len(part)])
             self.states += len(q)
             ok = codes == FREE
             if k < CERTIFY_LEVELS - 1 and self._hits(q[~ok]):

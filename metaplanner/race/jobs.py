@@ -12,6 +12,7 @@ from typing import Any
 import msgspec
 import numpy as np
 
+from metaplanner.constants import CERTIFY_MAX_STATES
 from metaplanner.model.scene import Scene
 from metaplanner.model.schema import mutation_from_spec, obstacle_from_spec
 from metaplanner.planning import certify
@@ -60,10 +61,12 @@ class JobCancelled(Exception):
 class CancellableWorld:
     """The collision world as a solve job sees it. A planner polls its cancel token once per
     iteration, but one iteration can hold many checks (a connect step of a bidirectional tree,
-    OMPL's extensions, the shortcut and dense re-check after a path is found); this world
-    refuses every check once the token is tripped, so a loser stops within one check. Used for
-    single-query solves only: their planner is thrown away, while the background roadmap must
-    never be left half-updated (it stops at its own batch boundaries)."""
+    OMPL's extensions, the shortcut and the certified check after a path is found); this
+    world refuses every check once the token is tripped, so a loser stops within one check
+    (or one batch of the certified check). Used for single-query solves and for a roadmap
+    query's own checks (its start and goal, the path's shortcut and proof): a roadmap query
+    changes the map only by dropping an edge its proof refused, whole; growth, repair and
+    kept paths stop at their own batch boundaries, so the map is never left half-updated."""
 
     def __init__(self, world: World, token: CancelToken) -> None:
         self._world = world
@@ -71,9 +74,33 @@ class CancellableWorld:
             fn = getattr(world, name, None)
             if fn is not None:
                 setattr(self, name, _guarded(fn, token))
+        own = getattr(world, "certifier", None)
+        if own is not None:  # certify.path_free asks the world for its certifier
+            self.certifier = lambda: _GuardedCertifier(own(), token)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._world, name)
+
+
+class _GuardedCertifier:
+    """The world's certifier, stopping between batches once the token is tripped: a refused
+    path's proof ran 200-420 ms after its race was won (vishard10, BiRRT-vis and the roadmap
+    query), holding the core the next race's job waited for."""
+
+    def __init__(self, certifier: Any, token: CancelToken) -> None:
+        self._certifier, self._token = certifier, token
+
+    def path_free(self, path: np.ndarray, max_states: int = CERTIFY_MAX_STATES) -> bool:
+        token = self._token
+        if token.cancelled:
+            raise JobCancelled
+        ok = self._certifier.path_free(path, max_states, lambda: token.cancelled)
+        if token.cancelled:
+            raise JobCancelled
+        return ok
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._certifier, name)
 
 
 def _guarded(fn: Any, token: CancelToken) -> Any:
@@ -235,16 +262,27 @@ class WorkerState:
                 scene_version=self.scene.version,
                 roadmap=self.roadmap_info(),
             )
-        r = solve(
-            self.world,
-            spec,
-            np.asarray(job.start, dtype=float),
-            np.asarray(job.goal, dtype=float),
-            seed=job.seed,
-            budget_ms=job.budget_ms,
-            cancel=token,
-            planner=planner,
-        )
+        try:
+            r = solve(
+                CancellableWorld(self.world, token),
+                spec,
+                np.asarray(job.start, dtype=float),
+                np.asarray(job.goal, dtype=float),
+                seed=job.seed,
+                budget_ms=job.budget_ms,
+                cancel=token,
+                planner=planner,
+            )
+        except JobCancelled:
+            return Result(
+                job=job.job,
+                kind="roadmap_query",
+                status=Status.CANCELLED,
+                arm=spec.name,
+                message=f"{spec.name}: cancelled",
+                scene_version=self.scene.version,
+                roadmap=self.roadmap_info(),
+            )
         return _with(_plan_result(job, "roadmap_query", r), roadmap=self.roadmap_info())
 
     def _grow(self, job: RoadmapGrow, token: CancelToken) -> Result:

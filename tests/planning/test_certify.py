@@ -214,10 +214,31 @@ def test_a_jobs_wrapped_world_certifies_with_its_worlds_one_certifier(planar):
 
     world = app.world_for(planar, planar.scene())
     jobs = [CancellableWorld(world, CancelToken()) for _ in range(3)]
-    assert all(j.certifier() is world.certifier() for j in jobs)
+    assert all(j.certifier()._certifier is world.certifier() for j in jobs)  # guarded
     path = _grazing_motion(world, depth=-5e-3)
     assert all(certify.path_free(j, path) for j in jobs)
     assert len(world.certifier()._levels) <= 8
+
+
+def test_a_cancelled_jobs_certified_check_stops_between_batches(planar):
+    """A refused path's proof ran 200-420 ms after its race was won (vishard10): the check
+    looks at its cancel flag between batches, and a job's world raises JobCancelled."""
+    from metaplanner.planning.cancel import CancelToken
+    from metaplanner.race.jobs import CancellableWorld, JobCancelled
+
+    world = app.world_for(planar, planar.scene())
+    path = _grazing_motion(world, depth=-5e-3)
+    cert = world.certifier()
+    assert cert.path_free(path) and cert.states > 0
+    assert not cert.path_free(path, cancelled=lambda: True) and cert.states == 0
+    flags = iter([False] + [True] * 100)  # tripped after the first batch
+    assert not cert.path_free(path, cancelled=lambda: next(flags))
+    token = CancelToken()
+    job = CancellableWorld(world, token)
+    assert certify.path_free(job, path)
+    token.cancel()
+    with pytest.raises(JobCancelled):
+        certify.path_free(job, path)
 
 
 class _OnePath:

@@ -133,3 +133,24 @@ def test_the_warm_up_builds_the_path_certifier_the_first_job_would_build():
     )  # fmt: skip
     assert ws.run(job, CancelToken()).status == "solved"
     assert ws.world._certifier is built
+
+
+def test_a_cancelled_roadmap_query_stops_and_leaves_the_map_as_it_was(planar):
+    """The roadmap query's own checks (start and goal, the path's shortcut and proof) stop
+    at the cancel like a solve's: its core is free for the next race at once."""
+    ws = _state()
+    while not ws.roadmap_info().ready:
+        ws.run(_grow(2), CancelToken())
+    before = ws.roadmap_info()
+    token = CancelToken()
+    token.cancel()
+    out = ws.run(
+        wire.RoadmapQuery(
+            job="q", arm="PRM-vis", start=list(planar.start), goal=list(planar.goal),
+            budget_ms=5000, seed=1,
+        ),
+        token,
+    )  # fmt: skip
+    assert out.status == "cancelled" and out.kind == "roadmap_query"
+    assert ws.roadmap_info() == before
+    assert _query(ws, planar.start, planar.goal).status == "solved"
