@@ -103,17 +103,15 @@ class Background:
             ),
         )
 
-    def learn(self, path: list[list[float]]) -> bool:
+    def learn(self, path: list[list[float]]) -> None:
         """A path another arm found for a query the map missed: the map's worker keeps it
         (race/jobs.py checks its states and motions on its own scene) unless keep_paths is
         off. The size limit bounds growth, not these: a kept path is a handful of states
-        where the map failed, and the one way to join pieces of a map at its limit. True:
-        sent."""
+        where the map failed, and the one way to join pieces of a map at its limit."""
         if not self.keep_paths:
-            return False
+            return
         self._to_map(lambda jid, arm: wire.RoadmapLearn(job=jid, arm=arm, path=path))
         self.paths_learned += 1
-        return True
 
     def _to_map(self, message: Callable[[str, str], wire.Job]) -> None:
         """A job for the map's worker that answers no query (a kept path, new parameters)."""
