@@ -281,7 +281,7 @@ class Certifier:
         self,
         path: np.ndarray,
         max_states: int = CERTIFY_MAX_STATES,
-        cancelled: Callable[[], bool] | None = None,
+        cancelled: Callable[[], bool] = lambda: False,
     ) -> bool:
         """The continuous motion along `path` is free with CERTIFY_MARGIN_M to spare (module
         docstring); False also when it cannot be proved within `max_states` states, or when
@@ -311,14 +311,14 @@ class Certifier:
         ca: np.ndarray,
         cb: np.ndarray,
         max_states: int,
-        cancelled: Callable[[], bool] | None = None,
+        cancelled: Callable[[], bool] = lambda: False,
     ) -> bool:
         """Split every motion whose ends' clearances do not cover its travel at its midpoint
         until all do (module docstring)."""
         w, metric = self.world, self.world.metric
         margin = 2.0 * CERTIFY_MARGIN_M
         while len(a):
-            if cancelled is not None and cancelled():
+            if cancelled():
                 return False
             d = self.travel(a, b)
             bad = ca + cb <= d + margin
@@ -422,7 +422,7 @@ class PaddedCertifier:
         self,
         path: np.ndarray,
         max_states: int = CERTIFY_MAX_STATES,
-        cancelled: Callable[[], bool] | None = None,
+        cancelled: Callable[[], bool] = lambda: False,
     ) -> bool:
         """The continuous motion along `path` is free (class docstring); False also when it
         cannot be proved within `max_states` states, or when `cancelled()` turns true
@@ -461,7 +461,7 @@ class PaddedCertifier:
             q = np.ascontiguousarray(metric.wrap(a[piece] + (j / n[piece])[:, None] * d[piece]))
             codes = np.zeros(len(q), dtype=np.int64)
             for i in range(0, len(q), CERTIFY_SCAN_CHUNK):
-                if cancelled is not None and cancelled():
+                if cancelled():
                     return False
                 part = q[i : i + CERTIFY_SCAN_CHUNK]
                 core.scan_states(part, np.arange(len(part)), 0, False, codes[i : i + len(part)])

@@ -24,6 +24,7 @@ A policy object is only ever used by one thread at a time (its lock).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import logging
 import queue
 import threading
@@ -298,19 +299,9 @@ class Decisions:
         return time.perf_counter() + DECISION_PAUSE_FACTOR * spent
 
 
-def _sans_outlook(req: AllocationRequest) -> tuple[Any, ...]:
+def _sans_outlook(req: AllocationRequest) -> AllocationRequest:
     """A request as `Decisions._kin` compares it: everything but the roadmap's outlook."""
-    return (
-        req.cores,
-        req.deadline_ms,
-        req.arms,
-        req.context,
-        req.roadmap_arm,
-        req.roadmap_ready,
-        req.regimes,
-        req.fallbacks,
-        req.roadmap_wants_growth,
-    )
+    return dataclasses.replace(req, roadmap_remaining_ms=None, scene_queries_left=None)
 
 
 def _own_info(policy: PolicyBase) -> dict[str, Any] | None:

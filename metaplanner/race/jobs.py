@@ -239,51 +239,48 @@ class WorkerState:
                 cancel=token,
             )
         except JobCancelled:
-            return Result(
-                job=job.job,
-                kind="solve",
-                status=Status.CANCELLED,
-                arm=spec.name,
-                message=f"{spec.name}: cancelled",
-                scene_version=self.scene.version,
+            return self._no_path(
+                job.job, "solve", Status.CANCELLED, f"{spec.name}: cancelled", spec.name
             )
         return _plan_result(job, "solve", r)
 
     def _query(self, job: RoadmapQuery, token: CancelToken) -> Result:
         planner = self._roadmap()
         spec = self.registry.get(self.roadmap_arm)
+        kind: JobKind = "roadmap_query"
         if not planner.built or self.pending_repair:
-            return Result(
-                job=job.job,
-                kind="roadmap_query",
-                status=Status.INFEASIBLE,
-                arm=spec.name,
-                message=ROADMAP_NOT_READY,
-                scene_version=self.scene.version,
-                roadmap=self.roadmap_info(),
-            )
-        try:
-            r = solve(
-                CancellableWorld(self.world, token),
-                spec,
-                np.asarray(job.start, dtype=float),
-                np.asarray(job.goal, dtype=float),
-                seed=job.seed,
-                budget_ms=job.budget_ms,
-                cancel=token,
-                planner=planner,
-            )
-        except JobCancelled:
-            return Result(
-                job=job.job,
-                kind="roadmap_query",
-                status=Status.CANCELLED,
-                arm=spec.name,
-                message=f"{spec.name}: cancelled",
-                scene_version=self.scene.version,
-                roadmap=self.roadmap_info(),
-            )
-        return _with(_plan_result(job, "roadmap_query", r), roadmap=self.roadmap_info())
+            out = self._no_path(job.job, kind, Status.INFEASIBLE, ROADMAP_NOT_READY, spec.name)
+        else:
+            try:
+                r = solve(
+                    CancellableWorld(self.world, token),
+                    spec,
+                    np.asarray(job.start, dtype=float),
+                    np.asarray(job.goal, dtype=float),
+                    seed=job.seed,
+                    budget_ms=job.budget_ms,
+                    cancel=token,
+                    planner=planner,
+                )
+                out = _plan_result(job, kind, r)
+            except JobCancelled:
+                out = self._no_path(
+                    job.job, kind, Status.CANCELLED, f"{spec.name}: cancelled", spec.name
+                )
+        return _with(out, roadmap=self.roadmap_info())
+
+    def _no_path(
+        self, job_id: str, kind: JobKind, status: Status, message: str, arm: str
+    ) -> Result:
+        """A job's end without a solve (cancelled, or a map not ready), on this scene."""
+        return Result(
+            job=job_id,
+            kind=kind,
+            status=status,
+            arm=arm,
+            message=message,
+            scene_version=self.scene.version,
+        )
 
     def _grow(self, job: RoadmapGrow, token: CancelToken) -> Result:
         rm = self._roadmap()

@@ -73,9 +73,9 @@ class SupervisorConfig:
     allocation policy (policies.allocation.make_policy). arms: single-query arms the policy
     may choose. roadmap_arm: the background PRM arm (None: no roadmap). grow_chunk_ms: budget
     of one background roadmap job [ms]. grow_samples: samples per growth job once built.
-    max_roadmap_vertices: the map's growth stops at this
-    size. tune_prm: run the PRM tuner. keep_paths: the map keeps the paths other arms found
-    for queries it missed (race/background.py; off: the map holds only its own samples).
+    max_roadmap_vertices: the map's growth stops at this size (held by its worker).
+    tune_prm: run the PRM tuner. keep_paths: the map keeps the paths other arms found for
+    queries it missed (race/background.py; off: the map holds only its own samples).
     max_queued: plan requests that may wait at once (more are answered busy). max_deadline_ms:
     the longest deadline a request may ask for (longer ones are invalid_request).
     reachability: answer unreachable queries `infeasible` from the scene's grid at resolution
