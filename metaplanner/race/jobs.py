@@ -13,10 +13,11 @@ import msgspec
 import numpy as np
 
 from metaplanner.constants import CERTIFY_MAX_STATES
-from metaplanner.model.scene import Scene
+from metaplanner.model.scene import Mutation, MutationOp, Scene
 from metaplanner.model.schema import mutation_from_spec, obstacle_from_spec
 from metaplanner.planning import certify
 from metaplanner.planning.cancel import CancelToken, Stop
+from metaplanner.planning.prm.graph import load_index
 from metaplanner.planning.prm.repair import affected, displacement_bound
 from metaplanner.planning.results import PlanResult, Status
 from metaplanner.planning.solving import solve
@@ -132,12 +133,16 @@ class WorkerState:
         self._repair_bound: float | None = None
         self.pending_repair = False
         self.changed_ids: set[str] = set()  # added or moved since the roadmap was last valid
+        # the repair's world (only the changed obstacles), built once and kept in step
+        self._probe_scene = Scene()
+        self._probe_world: World | None = None
 
     def warm_up(self) -> None:
         """Exercise the collision world once (caches, compiled kernels, the path certifier's
-        displacement bounds) before "ready", so the first job does not pay for it: building
-        the certifier alone made the first plan on dfl-door-narrow 27 ms where the next
-        took 1.2."""
+        displacement bounds), build the repair's world and load the roadmap's KD-tree module
+        before "ready", so no job pays for them: building the certifier alone made the first
+        plan on dfl-door-narrow 27 ms where the next took 1.2, and the map's first build spent
+        50-100 ms importing scipy where its cancel could not act."""
         start = np.asarray(self.scenario.start, dtype=float)
         goal = np.asarray(self.scenario.goal, dtype=float)
         self.world.validity(np.stack([start, goal]), stop_at_first=False)
@@ -145,6 +150,9 @@ class WorkerState:
         self.world.check_motion(start, near)
         certify.path_free(self.world, np.stack([start, near]))
         self.world.reset_counters()
+        self._probe()
+        if self.roadmap_arm:
+            load_index()
 
     # -- scene -----------------------------------------------------------------------------
     def apply_scene(self, msg: SceneUpdate) -> SceneApplied:
@@ -184,10 +192,23 @@ class WorkerState:
 
     def _probe(self) -> World:
         """A collision world with only the changed obstacles: the roadmap's repair checks
-        against these alone."""
-        return self.env.world_for(
-            Scene([self.scene.get(i) for i in sorted(self.changed_ids) if i in self.scene])
-        )
+        against these alone. Built once and brought in step with the changes: a new world
+        costs 115 ms on the doors (their robot's 29,744-face mesh becomes an FCL BVH), and a
+        repair job built it before its first cancellable step, so after every scene change
+        the map's core ignored the next races' cancels for that long."""
+        if self._probe_world is None:
+            self._probe_world = self.env.world_for(self._probe_scene)
+        want = {i: self.scene.get(i) for i in self.changed_ids if i in self.scene}
+        have = {o.id: o for o in self._probe_scene.obstacles()}
+        muts = [Mutation(MutationOp.REMOVE, i) for i in sorted(have.keys() - want.keys())]
+        muts += [
+            Mutation(MutationOp.UPSERT, i, o.shape, o.pose)
+            for i, o in sorted(want.items())
+            if (h := have.get(i)) is None or h.shape is not o.shape or h.pose != o.pose
+        ]  # shapes by identity: two meshes of one kind and source compare equal
+        if muts:
+            self._probe_scene.apply(muts)
+        return self._probe_world
 
     # -- jobs ------------------------------------------------------------------------------
     def _roadmap(self) -> Any:

@@ -607,6 +607,9 @@ class Races:
             self._settled(race)
         if race.done:  # a loser reporting after the reply
             race.outcomes.append(JobOutcome(run.job, duration, records.outcome(result), budget))
+            if run.job.kind == "roadmap_query" and race.map_miss_ms is not None and race.won_path:
+                path = race.won_path  # the map missed what a solve joined first
+                self._later(lambda: self._map_missed(race, path))
             self._record(race)
             return
         outcome = records.outcome(result)
@@ -661,8 +664,10 @@ class Races:
         race.outcomes.append(JobOutcome(run.job, duration, "solved", race.budgets.get(run.job_id)))
         race.done = True
         self._cancel_jobs(race)  # 5. the losers, before anything else
-        if race.map_miss_ms is not None and run.job.kind == "solve":  # the map missed a path
-            self._later(lambda: self._map_missed(race, result.solve.path))  # after the reply
+        if run.job.kind == "solve":
+            race.won_path = result.solve.path
+            if race.map_miss_ms is not None:  # the map missed a path
+                self._later(lambda: self._map_missed(race, result.solve.path))  # after the reply
         lat = self.latencies
         lat.add("queued", result.queued_ms)
         lat.add("wire", (received - run.sent_at) * 1000.0 - result.worker_ms - result.queued_ms)

@@ -44,6 +44,8 @@ class Race:
     #: that query's time [ms]: a miss of the tuner's only once another job finds a path (a
     #: query with no path, or none found in time, says nothing of the map's parameters)
     map_miss_ms: float | None = None
+    #: the path a solve won with (a miss of the map reported after the win still teaches it)
+    won_path: list[list[float]] | None = None
     contexts: tuple[str, ...] = ()  # where its samples are recorded (race/contexts.py)
     round_started: float = 0.0  # perf_counter: the latest round went out
     restarts: int = 0  # rounds restarted by a scene change (step 9)

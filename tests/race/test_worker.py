@@ -1,12 +1,16 @@
 """The worker's job handling in-process (the same WorkerState a worker process runs): solves,
 roadmap build, a scene change followed by the local roadmap repair."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import msgspec
 import numpy as np
 
 from metaplanner import app
 from metaplanner.model.geometry import Pose, Shape
-from metaplanner.model.scene import Mutation, MutationOp
+from metaplanner.model.scene import Mutation, MutationOp, Scene
 from metaplanner.model.schema import mutation_to_spec, obstacle_to_spec
 from metaplanner.planning.cancel import CancelToken
 from metaplanner.race import wire
@@ -101,6 +105,46 @@ def test_added_obstacle_is_repaired_too(planar):
     assert ws.world.check_motions(V[edges[:, 0]], V[edges[:, 1]]).all()
 
 
+def test_the_repair_world_follows_the_changes_and_is_built_once(planar):
+    """The repair checks against the obstacles changed since the map was last valid: one
+    world kept in step (a new one per repair cost 115 ms on the doors, before the repair's
+    first cancellable step)."""
+    ws = _state()
+    ws.warm_up()
+    probe = ws._probe()
+    assert probe.scene.obstacles() == []
+    while not ws.roadmap_info().ready:
+        ws.run(_grow(2), CancelToken())
+
+    def change(*muts: Mutation) -> None:
+        specs = [mutation_to_spec(m) for m in muts]
+        ws.apply_scene(wire.SceneUpdate(mutations=specs, version=ws.scene.version + len(specs)))
+
+    def held() -> dict:
+        return {o.id: o.pose.position for o in ws._probe().scene.obstacles()}
+
+    change(Mutation(MutationOp.MOVE, "s1", pose=Pose((0.5, 0.5, 0.0))))
+    assert held() == {"s1": (0.5, 0.5, 0.0)}
+    assert ws.run(_grow(2), CancelToken()).growth.stage == "repair"
+    assert ws._probe() is probe and held() == {}  # repaired: nothing changed since
+    ball = Shape("sphere", radius=0.2)
+    change(
+        Mutation(MutationOp.MOVE, "s2", pose=Pose((-0.5, 0.5, 0.0))),
+        Mutation(MutationOp.UPSERT, "new", ball, Pose((1.0, -1.0, 0.0))),
+    )
+    assert held() == {"s2": (-0.5, 0.5, 0.0), "new": (1.0, -1.0, 0.0)}
+    change(
+        Mutation(MutationOp.REMOVE, "new"),
+        Mutation(MutationOp.MOVE, "s2", pose=Pose((-0.6, 0.4, 0.0))),
+    )
+    assert held() == {"s2": (-0.6, 0.4, 0.0)} and ws._probe() is probe
+    # it checks as a world built afresh for those obstacles does
+    fresh = ws.env.world_for(Scene([ws.scene.get("s2")]))
+    q = np.random.default_rng(0).uniform(ws.world.robot.lower, ws.world.robot.upper, (400, 2))
+    got = probe.validity(q, stop_at_first=False)
+    assert (got == fresh.validity(q, stop_at_first=False)).all() and not got.all()
+
+
 def test_a_grow_keeps_the_map_within_the_size_limit_it_carries():
     """The worker holds the limit (the supervisor's view of the map can lag): a grow of a map
     at the limit adds nothing, one below it adds at most the room left."""
@@ -133,6 +177,22 @@ def test_the_warm_up_builds_the_path_certifier_the_first_job_would_build():
     )  # fmt: skip
     assert ws.run(job, CancelToken()).status == "solved"
     assert ws.world._certifier is built
+
+
+def test_the_warm_up_loads_what_the_maps_first_build_would_import():
+    """In a fresh process (the test process has scipy loaded already): the KD-tree's module
+    was imported by the map's first build, 50-100 ms in which its cancel could not act."""
+    code = (
+        "import sys\n"
+        "from tests.race.test_worker import _state\n"
+        "ws = _state()\n"
+        "assert 'scipy.spatial' not in sys.modules\n"
+        "ws.warm_up()\n"
+        "assert 'scipy.spatial' in sys.modules\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
 
 
 def test_a_cancelled_roadmap_query_stops_and_leaves_the_map_as_it_was(planar):

@@ -34,6 +34,26 @@ def fcl_geometry(shape: Shape) -> fcl.CollisionGeometry:
     return m
 
 
+#: The robot's FCL geometry by shape (identity, the shape kept alive beside it): a door's
+#: 29,744-face mesh takes 94 ms to become a BVH, and every world of that robot would build it
+#: again. Read-only during queries, so worlds share it (a CollisionObject holds a reference).
+_ROBOT_GEOMETRY: dict[int, tuple[Shape, fcl.CollisionGeometry]] = {}
+#: Entries kept at most (a process plans for a handful of robots).
+_ROBOT_GEOMETRY_MAX = 256
+
+
+def robot_geometry(shape: Shape) -> fcl.CollisionGeometry:
+    """The FCL geometry of a robot shape, built once per shape object."""
+    hit = _ROBOT_GEOMETRY.get(id(shape))
+    if hit is not None and hit[0] is shape:
+        return hit[1]
+    if len(_ROBOT_GEOMETRY) >= _ROBOT_GEOMETRY_MAX:
+        _ROBOT_GEOMETRY.pop(next(iter(_ROBOT_GEOMETRY)))
+    geom = fcl_geometry(shape)
+    _ROBOT_GEOMETRY[id(shape)] = (shape, geom)
+    return geom
+
+
 def _tf(m: np.ndarray) -> fcl.Transform:
     return fcl.Transform(m[:3, :3], m[:3, 3])
 
@@ -45,7 +65,7 @@ class CollisionWorld(MotionChecker):
         super().__init__(robot, self_collision)
         self.scene = scene
         self._robot_objs = [
-            fcl.CollisionObject(fcl_geometry(s), fcl.Transform()) for s in self.shapes
+            fcl.CollisionObject(robot_geometry(s), fcl.Transform()) for s in self.shapes
         ]
         self._objs: dict[str, fcl.CollisionObject] = {}
         self._request = fcl.CollisionRequest()

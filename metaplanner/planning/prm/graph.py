@@ -29,6 +29,12 @@ def _resized(a: np.ndarray, cap: int) -> np.ndarray:
     return out
 
 
+def load_index() -> None:
+    """Load the KD-tree's module now (scipy.spatial: 50-100 ms of imports): loaded at a map's
+    first build instead, it was time in which that job's cancel could not act."""
+    import scipy.spatial  # noqa: F401
+
+
 class _KdIndex:
     """A KD-tree over the weight-scaled coordinates of the vertices (p=1 is weighted L1),
     plus a tail of vertices added since it was built, which are searched by brute force."""
