@@ -60,6 +60,11 @@ class QueryRecord:
     predicted: float | None = None  # the race's predicted P(path within the deadline)
 
 
+def policy_label(policy: str, reachability: bool, tune_prm: bool) -> str:
+    """A policy's row name: what it ran without, beside its name."""
+    return policy + ("" if reachability else " (no grid)") + ("" if tune_prm else " (no tuner)")
+
+
 def _peak_rss_mb(pid: int | None) -> float | None:
     if pid is None:
         return None
@@ -137,6 +142,8 @@ def run_policy(
     seed: int,
     reachability: bool = True,
     arms: tuple[str, ...] | None = None,
+    roadmap_params: dict[str, Any] | None = None,
+    tune_prm: bool = True,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     cfg = SupervisorConfig(
         sc.source,
@@ -144,6 +151,8 @@ def run_policy(
         policy=policy,
         seed=seed,
         reachability=reachability,
+        roadmap_params=tuple(sorted((roadmap_params or {}).items())),
+        tune_prm=tune_prm,
         **({"arms": arms} if arms else {}),
     )
     sup = app.supervisor(cfg)
@@ -166,7 +175,7 @@ def run_policy(
                 )
             )
         snap = sup.snapshot()
-        label = policy if reachability else f"{policy} (no grid)"
+        label = policy_label(policy, reachability, tune_prm)
         summary = summarize_policy(label, records, deadline_ms)
         arms = snap["stats"].get("contexts", {}).get(sup.context, {})
         summary["censored"] = {a: v["censored"] for a, v in arms.items() if v.get("censored")}
@@ -176,6 +185,7 @@ def run_policy(
         }
         summary["roadmap"] = snap["roadmap"]
         summary["prm_tuning"] = len(snap["prm_tuning"])
+        summary["tuner"] = tune_prm
         # what the PRM tuner was told (race/background.py): [connected, told] before its first
         # change and after, and over the latest queries
         summary["roadmap_queries"] = snap["prm_queries"]
@@ -217,12 +227,18 @@ def run_baseline(
 
 
 def check_policies(
-    policies: tuple[str, ...], arms: tuple[str, ...] | None, workers: int, deadline_ms: float
+    policies: tuple[str, ...],
+    arms: tuple[str, ...] | None,
+    workers: int,
+    deadline_ms: float,
+    roadmap_params: dict[str, Any] | None = None,
 ) -> None:
     """Every policy can serve the portfolio (a ValueError naming the first that cannot):
-    a fixed policy on an arm outside it would otherwise answer every query invalid."""
+    a fixed policy on an arm outside it would otherwise answer every query invalid. The
+    roadmap's starting parameters are the roadmap arm's (a ParamError otherwise)."""
     portfolio = tuple(arms or SupervisorConfig.arms)
     roadmap = SupervisorConfig.roadmap_arm
+    app.registry().get(roadmap).params(roadmap_params)
     req = AllocationRequest(max(1, workers), deadline_ms, portfolio, "check", roadmap)
     for spec in policies:
         try:
@@ -243,12 +259,16 @@ def race_bench(
     streams: tuple[str, ...] = ("scenario",),
     reachability: tuple[bool, ...] = (True,),
     arms: tuple[str, ...] | None = None,
+    roadmap_params: dict[str, Any] | None = None,
+    tuner: tuple[bool, ...] = (True,),
 ) -> dict[str, Any]:
     """Every policy on each scenario's query streams, then the baseline (and, with
     single_arms, each fixed policy's arm alone for equation 2). on_progress gets a line as
     each part starts. One entry per (scenario, stream). reachability: run each policy with
     the supervisor's infeasible answers on, off (labelled "(no grid)"), or both. arms: the
-    supervisor's portfolio (None: its default)."""
+    supervisor's portfolio (None: its default). roadmap_params: the background roadmap's
+    starting parameters; tuner: each policy with the PRM tuner on, off ("(no tuner)"), or
+    both."""
 
     def progress(line: str) -> None:
         if on_progress is not None:
@@ -261,6 +281,7 @@ def race_bench(
         "deadline_ms": deadline_ms,
         "workers": workers,
         "arms": list(arms or SupervisorConfig.arms),
+        "roadmap_params": dict(roadmap_params or {}),
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "scenarios": [],
     }
@@ -272,9 +293,12 @@ def race_bench(
         stream = make_stream(sc, kind, queries, seed)
         entry: dict[str, Any] = {"scenario": sc.name, "stream": kind, "policies": []}
         tag = f"{sc.name}" if kind == "scenario" else f"{sc.name} --stream {kind}"
-        for policy, reach in itertools.product(policies, reachability):
-            progress(f"{tag}: {policy}{'' if reach else ' (no grid)'} ({queries} queries)")
-            summary, extra = run_policy(sc, policy, stream, deadline_ms, workers, seed, reach, arms)
+        for policy, reach, tune in itertools.product(policies, reachability, tuner):
+            label = policy_label(policy, reach, tune)
+            progress(f"{tag}: {label} ({queries} queries)")
+            summary, extra = run_policy(
+                sc, policy, stream, deadline_ms, workers, seed, reach, arms, roadmap_params, tune
+            )
             cancels += extra["cancel_latency_ms"]
             overheads += extra["overhead_ms"]
             entry["policies"].append(summary)
@@ -344,10 +368,15 @@ def format_report(result: dict[str, Any]) -> str:
                 rq.get("after_tuning", (0, 0)),
             )
             r_ok, r_n = rq.get("recent", (0, 0))
-            if b_n or a_n:
+            if (b_n or a_n) and p.get("tuner", True):
                 lines.append(
                     f"{'':<18} roadmap queries connected: {b_ok}/{b_n} before the PRM tuner's "
                     f"first change, {a_ok}/{a_n} after ({p.get('prm_tuning', 0)} changes), "
+                    f"{r_ok}/{r_n} of the last {r_n}"
+                )
+            elif b_n:
+                lines.append(
+                    f"{'':<18} roadmap queries connected: {b_ok}/{b_n} (no tuner), "
                     f"{r_ok}/{r_n} of the last {r_n}"
                 )
             if p.get("cutoff_restarts"):

@@ -275,6 +275,7 @@ def cmd_race_bench(args: argparse.Namespace) -> int:
         write_json,
     )
     from metaplanner.cli.daemon import parse_arms
+    from metaplanner.cli.planning import param_overrides
     from metaplanner.model.scenario import builtin_names
 
     if args.suite == "paper":
@@ -285,8 +286,9 @@ def cmd_race_bench(args: argparse.Namespace) -> int:
         scenarios = args.scenarios or ["planar-2link-spheres"]
     policies = tuple(args.policy) if args.policy else DEFAULT_POLICIES
     arms = parse_arms(args.arms)
+    roadmap_params = param_overrides(args.roadmap_param, "--roadmap-param")
     try:
-        check_policies(policies, arms, args.workers, args.deadline_ms)
+        check_policies(policies, arms, args.workers, args.deadline_ms, roadmap_params)
     except ValueError as e:
         raise MetaplannerError(str(e)) from None
     result = race_bench(
@@ -301,6 +303,8 @@ def cmd_race_bench(args: argparse.Namespace) -> int:
         on_progress=lambda line: print(line, flush=True),
         streams=tuple(dict.fromkeys(args.stream or ["scenario"])),
         reachability={"on": (True,), "off": (False,), "both": (True, False)}[args.reachability],
+        roadmap_params=roadmap_params,
+        tuner={"on": (True,), "off": (False,), "both": (True, False)}[args.tuner],
     )
     print(format_report(result))
     if args.json:
@@ -346,6 +350,21 @@ def add_race_bench(sub: Sub) -> None:
         default="on",
         help="the daemon's infeasible answers from the scene's grid: as served (on), off "
         "(serve --no-reachability), or each policy both ways on the same queries",
+    )
+    p.add_argument(
+        "--roadmap-param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="a starting parameter of the background roadmap for every policy (repeatable; "
+        "the roadmap arm's, see `metaplanner arms`), e.g. a sparse map for the PRM tuner",
+    )
+    p.add_argument(
+        "--tuner",
+        choices=["on", "off", "both"],
+        default="on",
+        help="the PRM tuner as served (on), off, or each policy both ways on the same "
+        'queries (labelled "(no tuner)"): what the tuner changes in the roadmap queries\' '
+        "connections",
     )
     p.add_argument("--json", help="write the figures as JSON")
     p.add_argument("--plot", help="draw P(path within t) per policy beside equation 2 (PNG)")

@@ -11,12 +11,13 @@ from metaplanner.errors import MetaplannerError
 from metaplanner.planning.params import parse_param_value
 
 
-def _param_overrides(items: list[str] | None) -> dict[str, Any]:
+def param_overrides(items: list[str] | None, flag: str = "--param") -> dict[str, Any]:
+    """`name=value` items as overrides (the values as parse_param_value reads them)."""
     out: dict[str, Any] = {}
     for item in items or []:
         name, sep, value = item.partition("=")
         if not sep or not name:
-            raise MetaplannerError(f"--param expects name=value, got {item!r}")
+            raise MetaplannerError(f"{flag} expects name=value, got {item!r}")
         out[name.strip()] = parse_param_value(value)
     return out
 
@@ -33,7 +34,7 @@ def cmd_solve(args: argparse.Namespace) -> int:
         spec,
         sc.start,
         sc.goal,
-        params=_param_overrides(args.param),
+        params=param_overrides(args.param),
         seed=args.seed,
         budget_ms=args.budget_ms,
     )

@@ -51,12 +51,15 @@ class QueryOutcome:
     query failed to connect, whatever the reason). query_ms: the query's time [ms].
     vertices: roadmap vertices at query time. components: its connected components then (a
     map in pieces misses queries between them however many vertices a query tries).
+    out_of_reach: the failure was a start or goal with no vertex within max_conn_dist (more
+    vertices tried, or more links between them, cannot attach it).
     """
 
     connected: bool
     query_ms: float
     vertices: int
     components: int = 1
+    out_of_reach: bool = False
 
 
 @dataclass(frozen=True)
@@ -124,12 +127,16 @@ class PrmTuner:
 
     initial: starting values of the parameters to tune (a subset of `TUNABLE`).
     bounds: inclusive (lo, hi) for each of them; values never leave these.
-    Densify (>= densify_failures failures in the window): query_conn_numb x grow_factor while
-    it is below the map's size (the window's largest); else target_vertices to the map's size
-    x grow_factor (when the map has several components: target_vertices and max_conn_numb +
-    conn_numb_step together first, to join them, then query_conn_numb); at their upper
-    bounds, max_conn_dist x grow_factor; then max_conn_numb + conn_numb_step; then
-    initial_states x grow_factor. Thin (slow queries on a large map, no
+    Densify (>= densify_failures failures in the window): when most of them had no vertex
+    within reach of start or goal, max_conn_dist x grow_factor first; when the map has several
+    components, in turn from one densify to the next: target_vertices to the map's size x
+    grow_factor with max_conn_numb + conn_numb_step, max_conn_dist x grow_factor,
+    query_conn_numb x grow_factor, initial_states x grow_factor (always size and links first,
+    a planar map with max_conn_dist 3 took 16 changes and connected none of 30 queries: its
+    edges were too short to join its 297 pieces); else query_conn_numb x grow_factor while
+    it is below the map's size (the window's largest), then target_vertices to the map's size
+    x grow_factor, max_conn_dist x grow_factor, max_conn_numb + conn_numb_step and
+    initial_states x grow_factor, the first that can still move. Thin (slow queries on a large map, no
     failure in the window): query_conn_numb, target_vertices and initial_states x
     shrink_factor and max_conn_numb - 1, but never back to a value at which connections
     failed (that floor is forgotten by `reset`).
@@ -162,6 +169,7 @@ class PrmTuner:
         self._window: deque[QueryOutcome] = deque(maxlen=self.config.window)
         self._floors: dict[str, Number] = {}
         self._observed = 0
+        self._pieces_next = 0  # the densify step a map in pieces tries next (they rotate)
         self.history: list[TuningChange] = []
 
     @property
@@ -203,11 +211,19 @@ class PrmTuner:
         dist = ("max_conn_dist", lambda v: v * cfg.grow_factor)
         links = ("max_conn_numb", lambda v: v + cfg.conn_numb_step)
         initial = ("initial_states", lambda v: v * cfg.grow_factor)
-        if self._window[-1].components > 1:  # join the pieces: more vertices, trying more links
-            steps = [(grow, links), (widen,), (dist,), (initial,)]
+        missed = [o for o in self._window if not o.connected]
+        pieces = False
+        if 2 * sum(o.out_of_reach for o in missed) > len(missed):  # nothing near start or goal
+            steps = [(dist,), (grow,), (widen,), (links,), (initial,)]
+        elif self._window[-1].components > 1:  # join the pieces: more vertices, more links,
+            # longer links, in turn (each densify the next: what joins them is not known)
+            pieces = True
+            steps = [(grow, links), (dist,), (widen,), (initial,)]
+            k = self._pieces_next % len(steps)
+            steps = steps[k:] + steps[:k]
         else:
             steps = [(widen,), (grow,), (dist,), (links,), (initial,)]
-        for step in steps:
+        for i, step in enumerate(steps):
             changes: dict[str, Number] = {}
             for name, up in step:
                 if name not in self._params:
@@ -219,6 +235,8 @@ class PrmTuner:
                         self._floors[name] = max(self._floors.get(name, old + 1), old + 1)
                     changes[name] = new
             if changes:
+                if pieces:
+                    self._pieces_next += i + 1
                 return self._apply(changes, f"{why}: densify")
         return self._at_bounds(f"{why}, but every densifying parameter is at its upper bound")
 

@@ -32,6 +32,7 @@ from metaplanner.constants import (
     TUNER_TARGET_VERTICES_RANGE,
 )
 from metaplanner.planning.arms import ArmRegistry
+from metaplanner.planning.prm.query import OUT_OF_REACH
 from metaplanner.planning.results import Status
 from metaplanner.policies.base import Job
 from metaplanner.policies.prm_tuner import PrmTuner, QueryOutcome, TuningChange
@@ -176,19 +177,21 @@ class Background:
         """A roadmap query of a race ended (not cancelled): the tuner may retune. Connected:
         solved; a failure to connect: `infeasible` from the query itself (not "roadmap not
         ready"), told here only once another job of its race found a path (race/races.py);
-        anything else (a timeout, a refused path) says nothing of the parameters."""
-        if self.tuner is None:
-            return
+        anything else (a timeout, a refused path) says nothing of the parameters. Counted
+        with the tuner off too (all before its first change): what the map connects."""
         if status == Status.SOLVED:
             connected = True
         elif self.is_miss(status, message):
             connected = False
         else:
             return
-        row = self.query_outcomes["after_tuning" if self.tuner.history else "before_tuning"]
+        tuned = self.tuner is not None and bool(self.tuner.history)
+        row = self.query_outcomes["after_tuning" if tuned else "before_tuning"]
         row[0] += connected
         row[1] += 1
         self.recent_outcomes.append(connected)
+        if self.tuner is None:
+            return
         info = self.info
         change = self.tuner.observe(
             QueryOutcome(
@@ -196,6 +199,7 @@ class Background:
                 query_ms,
                 int(info.get("vertices", 0)),
                 max(1, int(info.get("components", 1))),
+                out_of_reach=OUT_OF_REACH in message,
             )
         )
         if change is not None:

@@ -89,3 +89,25 @@ def test_arms_set_the_portfolio_every_policy_races(tmp_path, capsys):
     assert raced["wins"] == {"ompl-RRTConnect": raced["solved"]} and raced["solved"] >= 1
     assert main([*argv[:4], "--arms", "RRT-vis", "--queries", "1", "--workers", "1"]) == 2
     assert "ompl-RRTConnect not available" in capsys.readouterr().err
+
+
+def test_a_sparse_roadmap_with_and_without_the_tuner_on_the_same_queries(tmp_path, capsys):
+    """--roadmap-param starts every policy's map from those parameters, --tuner both runs each
+    policy with the PRM tuner and without: the tuned row retunes (its map's parameters move
+    off the start), the untuned one keeps them, and both report what their maps connected."""
+    out = tmp_path / "race.json"
+    argv = ["race-bench", "planar-2link-spheres", "--policy", "rrt+prm", "--queries", "30"]
+    argv += ["--stream", "random", "--deadline-ms", "2000", "--seed", "1", "--tuner", "both"]
+    argv += ["--roadmap-param", "max_conn_dist=3", "--roadmap-param", "query_conn_numb=1"]
+    assert main([*argv, "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "rrt+prm (no tuner) (30 queries)" in text and "(no tuner), " in text
+    doc = json.loads(out.read_text())
+    assert doc["roadmap_params"] == {"max_conn_dist": 3, "query_conn_numb": 1}
+    tuned, untuned, _ = doc["scenarios"][0]["policies"]
+    assert (tuned["policy"], untuned["policy"]) == ("rrt+prm", "rrt+prm (no tuner)")
+    assert untuned["prm_tuning"] == 0 and untuned["roadmap_queries"]["before_tuning"][1] > 0
+    assert untuned["roadmap"]["params"]["max_conn_dist"] == 3.0
+    assert tuned["prm_tuning"] >= 1 and tuned["roadmap"]["params"] != untuned["roadmap"]["params"]
+    assert main([*argv[:4], "--roadmap-param", "no_such=1", "--queries", "1"]) == 2
+    assert "no_such" in capsys.readouterr().err

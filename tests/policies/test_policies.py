@@ -578,6 +578,31 @@ def test_a_small_map_that_fails_to_connect_gets_a_larger_target_size():
     assert change is not None and change.new["target_vertices"] == 102
     assert change.new["max_conn_numb"] == 12  # new vertices try more links
     assert change.new["query_conn_numb"] == 45
+    # still in pieces: the next densify lengthens the links (what joins the pieces is not
+    # known: a map whose edges are too short to join them gains nothing from more of them)
+    tuner.observe(split)
+    change = tuner.observe(split)
+    assert change is not None and change.new["max_conn_dist"] > change.old["max_conn_dist"]
+    assert change.new["target_vertices"] == 102 and change.new["max_conn_numb"] == 12
+    tuner.observe(split)
+    change = tuner.observe(split)
+    assert change is not None and change.new["query_conn_numb"] > 45
+
+
+def test_a_start_or_goal_out_of_reach_lengthens_the_links_first():
+    """Misses with no vertex within max_conn_dist of start or goal: more vertices tried or
+    kept cannot attach them, so the distance widens first."""
+    bounds = BOUNDS | {"query_conn_numb": (5, 500), "target_vertices": (10, 3000)}
+    tuner = PrmTuner(START | {"query_conn_numb": 10, "target_vertices": 10}, bounds)
+    far = QueryOutcome(False, 1.0, 60, out_of_reach=True)
+    tuner.observe(far)
+    change = tuner.observe(far)
+    assert change is not None and change.new["max_conn_dist"] > change.old["max_conn_dist"]
+    assert change.new["query_conn_numb"] == 10 and change.new["target_vertices"] == 10
+    # the same misses in reach (attached, but to pieces that share none): attempts widen
+    tuner.observe(QueryOutcome(False, 1.0, 60))
+    change = tuner.observe(QueryOutcome(False, 1.0, 60))
+    assert change is not None and change.new["query_conn_numb"] == 15
 
 
 def test_slow_queries_on_a_big_map_thin_it_and_only_then():

@@ -15,6 +15,10 @@ from metaplanner.planning.prm.params import PrmParams
 from metaplanner.planning.results import RawSolve, Status
 from metaplanner.planning.world import World
 
+#: How a query's message begins when start or goal had no vertex within max_conn_dist (the
+#: PRM tuner widens the distance first for these: more vertices tried or kept cannot help).
+OUT_OF_REACH = "no roadmap vertex within max_conn_dist="
+
 
 def query(
     graph: RoadmapGraph,
@@ -51,7 +55,7 @@ def query(
         if len(idx) == 0:
             return RawSolve(
                 Status.INFEASIBLE,
-                message=f"{name}: no roadmap vertex within max_conn_dist={params.max_conn_dist:g} steps of the {end}",
+                message=f"{name}: {OUT_OF_REACH}{params.max_conn_dist:g} steps of the {end}",
             )
     V, check = graph.V, world.check_motion
     # each attachment is checked in the direction the path travels it
