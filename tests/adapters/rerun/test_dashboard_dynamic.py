@@ -74,8 +74,11 @@ def test_a_real_run_read_back(tmp_path, planar):
                 sup.plan(PlanRequest(tuple(a), tuple(planar.goal), 800, id=f"q{n}")).result(60)
         assert not sup.tuner.history
         sup.update_scene([Mutation(MutationOp.REMOVE, m.id) for m in trap]).result(30)
+        # the map repaired for the freed scene first: until then a race keeps the growth job
+        # running on the map's core and asks the map nothing (CI once went 80 queries so)
+        assert _until(lambda: sup.snapshot()["roadmap"].get("ready"), 60.0)
         n = 3
-        while not sup.tuner.history and n < 80:  # queries the map misses and the RRT solves
+        while not sup.tuner.history and n < 120:  # queries the map misses and the RRT solves
             a, b = rng.uniform(planar.robot.lower, planar.robot.upper, (2, 2))
             if world.is_valid(a) and world.is_valid(b):
                 sup.plan(PlanRequest(tuple(a), tuple(b), 1500, id=f"q{n}")).result(60)
