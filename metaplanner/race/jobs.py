@@ -150,8 +150,8 @@ class WorkerState:
         self.world.check_motion(start, near)
         certify.path_free(self.world, np.stack([start, near]))
         self.world.reset_counters()
-        self._probe()
         if self.roadmap_arm:
+            self._probe()
             load_index()
 
     # -- scene -----------------------------------------------------------------------------

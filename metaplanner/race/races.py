@@ -607,9 +607,8 @@ class Races:
             self._settled(race)
         if race.done:  # a loser reporting after the reply
             race.outcomes.append(JobOutcome(run.job, duration, records.outcome(result), budget))
-            if run.job.kind == "roadmap_query" and race.map_miss_ms is not None and race.won_path:
-                path = race.won_path  # the map missed what a solve joined first
-                self._later(lambda: self._map_missed(race, path))
+            if run.job.kind == "roadmap_query":  # the map missed what a solve joined first?
+                self._teach_map(race)
             self._record(race)
             return
         outcome = records.outcome(result)
@@ -666,8 +665,7 @@ class Races:
         self._cancel_jobs(race)  # 5. the losers, before anything else
         if run.job.kind == "solve":
             race.won_path = result.solve.path
-            if race.map_miss_ms is not None:  # the map missed a path
-                self._later(lambda: self._map_missed(race, result.solve.path))  # after the reply
+            self._teach_map(race)
         lat = self.latencies
         lat.add("queued", result.queued_ms)
         lat.add("wire", (received - run.sent_at) * 1000.0 - result.worker_ms - result.queued_ms)
@@ -691,6 +689,13 @@ class Races:
         self._reply(race.future, reply, race, run, handed_over)
         self._ended(race)
         self._later(lambda: self._record(race))  # once the reply is out
+
+    def _teach_map(self, race: Race) -> None:
+        """Once both are known, whichever came first (the map's miss, a solve's path): the
+        miss and the path go to the map, after the reply."""
+        path = race.won_path
+        if race.map_miss_ms is not None and path:
+            self._later(lambda: self._map_missed(race, path))
 
     def _map_missed(self, race: Race, path: list[list[float]]) -> None:
         """The race's roadmap query could not connect what a solve then joined: the tuner
