@@ -125,10 +125,11 @@ class RrtPrmPolicy(PolicyBase):
         stats: TimeToSolutionStats,
         rng: np.random.Generator,
     ) -> Job | None:
-        """After a roadmap query that did not connect, on a map below its target size: grow
-        the map on that core (the tuner raised the target because queries fail to connect, and
-        the closed loop of a busy client leaves no idle time to grow it in). Otherwise the RRT
-        arm again (a roadmap query answers the same twice)."""
+        """After a roadmap query that did not connect, on a map awaiting its repair or below its
+        target size: grow the map on that core (the part a scene change touched comes back, or
+        the tuner raised the target because queries fail to connect; the closed loop of a busy
+        client leaves no idle time to grow it in). Otherwise the RRT arm again (a roadmap query
+        answers the same twice)."""
         if ended.kind == "roadmap_query" and req.roadmap_wants_growth and req.roadmap_arm:
             return Job("roadmap_grow", req.roadmap_arm)
         return Job("solve", self.rrt_arm) if self.rrt_arm in req.arms else None

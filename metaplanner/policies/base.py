@@ -86,8 +86,9 @@ class AllocationRequest:
     scene_queries_left: queries it would serve before the scene next changes (both from
         race/roadmap_outlook.py, for a roadmap that is not ready); None: not known, a policy
         decides without them.
-    roadmap_wants_growth: the ready roadmap is below its target size (the PRM tuner's
-        `target_vertices`, race/background.py), so a core its failed query freed may grow it.
+    roadmap_wants_growth: the ready roadmap awaits its repair after a scene change or is below
+        its target size (the PRM tuner's `target_vertices`, race/background.py), so a core its
+        failed query freed may grow it (a growth job repairs first).
     """
 
     cores: int

@@ -1,10 +1,13 @@
 """The background roadmap (SamPP 4.5): the PRM that worker slot 0 keeps between queries.
 
 While no race runs, slot 0 grows it in jobs of a bounded budget (build first, then growth up
-to a size limit); after a scene change the worker repairs it locally (its next growth job
-re-checks what the change touched) and it counts as not ready until that report. A race may
-also give a core to growth (the policy's roadmap_grow job), or query the map once it is
-ready. A path another arm found for a query the map could not connect is sent to the map's
+to a size limit). Once built it is ready, and stays so through scene changes: the worker marks
+what a change may touch unknown and answers queries from the rest, valid in the new scene, at
+once (a dynamic roadmap); its growth jobs re-check the unknown part (the repair) before they
+grow it again. The old rule, not ready until repaired, kept the map of a door whose pillar
+moves every 10 queries out of most races: race-bench, scara-door's switching stream, rrt+prm
+p95 4.8 -> 3.1 ms; vishard10's, p50 3.5 -> 2.2 ms. A race may also give a core to growth (the
+policy's roadmap_grow job), or query the map once it is ready. A path another arm found for a query the map could not connect is sent to the map's
 worker to keep (`learn`: the pieces it crosses join). The PRM tuner watches the queries'
 outcomes and retunes the roadmap's parameters on the worker, which keeps its map, and the
 map's target size here: while a ready map is below it, a core that a failed roadmap query
@@ -40,7 +43,7 @@ from metaplanner.race import wire
 from metaplanner.race.events import Observers
 from metaplanner.race.roadmap_outlook import RoadmapOutlook
 from metaplanner.race.slots import ROADMAP_SLOT, JobRun, Slots
-from metaplanner.race.wire import ROADMAP_NOT_READY
+from metaplanner.race.wire import ROADMAP_NOT_READY, ROADMAP_REPAIRING
 
 _EMPTY: dict[str, Any] = {"vertices": 0, "edges": 0, "components": 0, "ready": False}
 
@@ -67,7 +70,7 @@ class Background:
         self.arm = arm
         self.params = dict(params)
         self.info: dict[str, Any] = dict(_EMPTY)
-        self.scene_version = 0  # the supervisor's: a report of another version is not ready
+        self.scene_version = 0  # the supervisor's: a report of another version is no repair
         self.stale_reports = 0
         self.chunk_ms, self.samples, self.max_vertices = chunk_ms, samples, max_vertices
         self._slots, self._obs, self._rng = slots, observers, rng
@@ -87,7 +90,14 @@ class Background:
 
     @property
     def ready(self) -> bool:
+        """Built: a query is answered (from the part no scene change since has touched)."""
         return bool(self.info.get("ready"))
+
+    @property
+    def repairing(self) -> bool:
+        """Parts near a scene change await their re-check, or no report of the current scene
+        version has said otherwise yet."""
+        return bool(self.info.get("repairing"))
 
     # -- jobs ------------------------------------------------------------------------------
     def grow(self, slot: int, race: Any = None) -> JobRun:
@@ -137,26 +147,30 @@ class Background:
             self.grow(ROADMAP_SLOT)
 
     def _wants_work(self) -> bool:
-        return not self.ready or int(self.info.get("vertices", 0)) < self.max_vertices
+        vertices = int(self.info.get("vertices", 0))
+        return not self.ready or self.repairing or vertices < self.max_vertices
 
     @property
     def wants_growth(self) -> bool:
-        """A ready map below its target size (and the size limit): worth a core in race time."""
+        """A ready map being repaired or below its target size (and the size limit): worth a
+        core in race time."""
         target = min(self.target_vertices, self.max_vertices)
-        return bool(self.arm) and self.ready and int(self.info.get("vertices", 0)) < target
+        small = int(self.info.get("vertices", 0)) < target
+        return bool(self.arm) and self.ready and (self.repairing or small)
 
     # -- reports ---------------------------------------------------------------------------
     def report(self, result: wire.Result) -> None:
-        """A roadmap job's result carries the map's size and readiness, valid for the scene
-        version the worker's replica had (result.scene_version): a report from before the
-        latest scene change (a job that ran while the update was on its way) says nothing of
-        the map in the current scene, so it cannot make the roadmap ready."""
+        """A roadmap job's result carries the map's size, readiness and repair, valid for the
+        scene version the worker's replica had (result.scene_version): a report from before
+        the latest scene change (a job that ran while the update was on its way) says nothing
+        of the repair the change needs, so the map counts as being repaired. (Whether it is
+        built holds across scenes; a job sent now runs after the update on the worker.)"""
         if result.roadmap is None:
             return
         info = msgspec.structs.asdict(result.roadmap)
         info["scene_version"] = result.scene_version
-        if info["ready"] and result.scene_version != self.scene_version:
-            info["ready"] = False
+        if result.scene_version != self.scene_version:
+            info["repairing"] = True
             self.stale_reports += 1
         info["stale_reports"] = self.stale_reports
         self.info = info
@@ -166,7 +180,7 @@ class Background:
     def scene_changed(self, version: int) -> None:
         self.scene_version = version
         if self.arm:
-            self.info = {**self.info, "ready": False}  # until its repair reports
+            self.info = {**self.info, "repairing": True}  # until a report of this version
             self.outlook.scene_changed()
 
     def worker_lost(self) -> None:
@@ -176,12 +190,13 @@ class Background:
     def observe_query(self, status: Status, query_ms: float, message: str = "") -> None:
         """A roadmap query of a race ended (not cancelled): the tuner may retune. Connected:
         solved; a failure to connect: `infeasible` from the query itself (not "roadmap not
-        ready"), told here only once another job of its race found a path (race/races.py);
-        anything else (a timeout, a refused path) says nothing of the parameters. Counted
-        with the tuner off too (all before its first change): what the map connects."""
+        ready", nor a miss while the map awaited its repair), told here only once another job
+        of its race found a path (race/races.py); anything else (a timeout, a refused path)
+        says nothing of the parameters. Counted with the tuner off too (all before its first
+        change): what the map connects."""
         if status == Status.SOLVED:
             connected = True
-        elif self.is_miss(status, message):
+        elif self.is_miss(status, message) and ROADMAP_REPAIRING not in message:
             connected = False
         else:
             return

@@ -25,6 +25,7 @@ from metaplanner.planning.world import World
 from metaplanner.race.environment import RaceEnvironment
 from metaplanner.race.wire import (
     ROADMAP_NOT_READY,
+    ROADMAP_REPAIRING,
     GrowthReport,
     Init,
     Job,
@@ -225,7 +226,8 @@ class WorkerState:
             vertices=int(rm.vertex_count),
             edges=int(rm.edge_count),
             components=int(rm.component_count),
-            ready=bool(rm.built) and not self.pending_repair,
+            ready=bool(rm.built),
+            repairing=self.pending_repair,
             memory_bytes=int(rm.memory_bytes()),
             params=rm.params.as_dict(),
         )
@@ -269,7 +271,7 @@ class WorkerState:
         planner = self._roadmap()
         spec = self.registry.get(self.roadmap_arm)
         kind: JobKind = "roadmap_query"
-        if not planner.built or self.pending_repair:
+        if not planner.built:  # (awaiting its repair, it answers from what is valid)
             out = self._no_path(job.job, kind, Status.INFEASIBLE, ROADMAP_NOT_READY, spec.name)
         else:
             try:
@@ -284,6 +286,8 @@ class WorkerState:
                     planner=planner,
                 )
                 out = _plan_result(job, kind, r)
+                if self.pending_repair and out.status == Status.INFEASIBLE:
+                    out = _with(out, message=(out.message + ROADMAP_REPAIRING)[:1000])
             except JobCancelled:
                 out = self._no_path(
                     job.job, kind, Status.CANCELLED, f"{spec.name}: cancelled", spec.name
@@ -340,12 +344,13 @@ class WorkerState:
         )
 
     def _learn(self, job: RoadmapLearn) -> Result:
-        """A path for the map to keep, checked on this replica's scene; only on a built map
-        that waits for no repair (a build in progress keeps its own order of vertices and
-        pairs; a map waiting for its repair answers no query until it is done)."""
+        """A path for the map to keep, checked on this replica's scene; only on a built map (a
+        build in progress keeps its own order of vertices and pairs). A map awaiting its
+        repair keeps it too: what it adds is checked against the whole scene, so valid at
+        once, and that is when a path is most worth keeping (the scene just changed)."""
         rm = self.roadmap
         stage = GrowthReport("learn", stop_reason="roadmap not ready: path not kept")
-        if rm is not None and rm.built and not self.pending_repair:
+        if rm is not None and rm.built:
             report = rm.learn_path(np.asarray(job.path, dtype=float))
             stage = GrowthReport("learn", solve_time_ms=report.build_time_ms,
                                  stop_reason=report.stop_reason)  # fmt: skip

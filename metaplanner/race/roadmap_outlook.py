@@ -7,13 +7,14 @@ between regimes) a map that needs a quarter of a second of growth is never ready
 every race that grew it was slower for nothing (race-bench: 70 of 100 races on scara-door's
 switching stream raced one arm beside growth, the map never ready). Two figures, measured:
 
-- growth still needed [ms]: the growth workers' time that readied the map before (a build
-  from empty and a repair after a scene change apart, as moving averages) minus what the
-  current unready period has had; never measured: a build needs at least one growth job's
-  budget, a repair (local, usually far cheaper) is assumed to need none until measured; once
-  a period outlasts its estimate, as much again as it has had.
+- growth still needed [ms]: the growth workers' time that built the map before (a moving
+  average) minus what the current build has had; never measured: one growth job's budget;
+  once a build outlasts its estimate, as much again as it has had.
 - queries before the scene next changes: the moving average of queries per scene version
   minus those of the current version; before any change, a long horizon.
+
+Only a build makes a map unready: after a scene change a built map answers at once from
+what the change did not touch while its repair goes on (race/background.py).
 
 The policy (policies/adaptive.py) turns them into races of growth and weighs the time lost
 against the time a ready map saves. Both go out rounded to powers of two, so a policy's
@@ -23,20 +24,9 @@ requests (and the decisions drawn ahead for them, race/decisions.py) stay few.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 from metaplanner.constants import ROADMAP_HORIZON_QUERIES, ROADMAP_OUTLOOK_WEIGHT
-
-Stage = Literal["build", "repair"]
-
-
-@dataclass
-class _Unready:
-    """A period in which the map is not ready: what readies it and the growth it has had."""
-
-    stage: Stage
-    spent_ms: float = 0.0
 
 
 class RoadmapOutlook:
@@ -44,45 +34,40 @@ class RoadmapOutlook:
 
     def __init__(self, chunk_ms: float, horizon: int = ROADMAP_HORIZON_QUERIES) -> None:
         self._chunk_ms, self._horizon = chunk_ms, horizon
-        self._took: dict[Stage, float] = {}
-        self._unready: _Unready | None = _Unready("build")
-        self._built = False
+        self._took: float | None = None  # what a build took (moving average)
+        self._spent: float | None = 0.0  # the current build's growth so far; None: built
         self._version_queries = 0
         self._per_version: float | None = None
 
     # -- what happens ----------------------------------------------------------------------
     def reported(self, growth_ms: float, ready: bool) -> None:
         """A roadmap report: growth_ms of growth ran for it (0 for a query), and the map is
-        now ready or not (race/background.py decides, stale reports are not ready)."""
-        period = self._unready
-        if period is None:
+        now built or not."""
+        if self._spent is None:
             return
-        period.spent_ms += max(growth_ms, 0.0)
+        self._spent += max(growth_ms, 0.0)
         if ready:
-            self._took[period.stage] = _average(self._took.get(period.stage), period.spent_ms)
-            self._unready, self._built = None, True
+            self._took = _average(self._took, self._spent)
+            self._spent = None
 
     def scene_changed(self) -> None:
         self._per_version = _average(self._per_version, self._version_queries)
         self._version_queries = 0
-        if self._unready is None:
-            self._unready = _Unready("repair" if self._built else "build")
 
     def worker_lost(self) -> None:
-        self._unready, self._built = _Unready("build"), False
+        self._spent = 0.0
 
     def query(self) -> None:
         self._version_queries += 1
 
     # -- what it foresees ------------------------------------------------------------------
     def remaining_ms(self) -> float:
-        period = self._unready
-        if period is None:
+        spent, took = self._spent, self._took
+        if spent is None:
             return 0.0
-        spent, took = period.spent_ms, self._took.get(period.stage)
         if took is not None:
             return took - spent if spent < took else spent
-        return max(spent, self._chunk_ms) if period.stage == "build" else spent
+        return max(spent, self._chunk_ms)
 
     def queries_left(self) -> float:
         mean, now = self._per_version, self._version_queries
@@ -98,8 +83,8 @@ class RoadmapOutlook:
         return {
             "remaining_ms": round(self.remaining_ms(), 1),
             "queries_left": round(self.queries_left(), 1),
-            "stage": self._unready.stage if self._unready else None,
-            "took_ms": {k: round(v, 1) for k, v in self._took.items()},
+            "building": self._spent is not None,
+            "took_ms": None if self._took is None else round(self._took, 1),
         }
 
 

@@ -177,9 +177,13 @@ class Fatal(_Message, tag="fatal"):
     message: Text
 
 
-#: A roadmap query's message when the worker's map is not built or not repaired for its
-#: scene yet (status infeasible): not a failure to connect (the PRM tuner ignores it).
+#: A roadmap query's message when the worker's map is not built yet (status infeasible): not
+#: a failure to connect (the PRM tuner ignores it).
 ROADMAP_NOT_READY = "roadmap not ready"
+#: Ends a roadmap query's miss while parts of the map near a scene change still await their
+#: re-check (queries skip them): the miss may be the repair's, not the parameters' (the PRM
+#: tuner ignores it; the path a solve then finds is kept all the same).
+ROADMAP_REPAIRING = " (parts of the map near a scene change await their re-check)"
 
 
 class SceneApplied(_Message, tag="scene_applied"):
@@ -191,12 +195,16 @@ class SceneApplied(_Message, tag="scene_applied"):
 
 
 class RoadmapInfo(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
-    """The background roadmap's size and readiness (sent with every roadmap job's result)."""
+    """The background roadmap's size and readiness (sent with every roadmap job's result).
+    ready: built, so it answers queries; repairing: vertices and edges near a scene change
+    await their re-check, and queries skip them until then (the rest of the map is valid in
+    the replica's scene)."""
 
     vertices: Count = 0
     edges: Count = 0
     components: Count = 0
     ready: bool = False
+    repairing: bool = False
     memory_bytes: Count = 0
     params: ParamValues = {}
 

@@ -1,6 +1,6 @@
-"""The roadmap's readiness follows the scene (issue 10 item 9): a roadmap report is valid for
-the scene version of the worker's replica; one from before the latest change cannot make the
-map ready."""
+"""The roadmap's repair follows the scene (issue 10 item 9): a roadmap report is valid for the
+scene version of the worker's replica; one from before the latest change cannot say the map's
+repair is done. A built map stays ready (it answers from what no change touched)."""
 
 from __future__ import annotations
 
@@ -28,26 +28,27 @@ def _background() -> Background:
     )
 
 
-def _report(version: int, ready: bool = True) -> wire.Result:
-    info = wire.RoadmapInfo(vertices=50, edges=120, components=1, ready=ready)
+def _report(version: int, ready: bool = True, repairing: bool = False) -> wire.Result:
+    info = wire.RoadmapInfo(vertices=50, edges=120, components=1, ready=ready, repairing=repairing)
     return wire.Result(
         job="g", kind="roadmap_grow", status=Status.SOLVED, scene_version=version, roadmap=info
     )
 
 
-def test_a_report_from_before_the_scene_change_does_not_make_the_roadmap_ready():
+def test_a_report_from_before_the_scene_change_does_not_end_the_roadmaps_repair():
     bg = _background()
     bg.report(_report(0))
-    assert bg.ready and bg.info["scene_version"] == 0
+    assert bg.ready and not bg.repairing and bg.info["scene_version"] == 0
     bg.scene_changed(3)
-    assert not bg.ready
+    assert bg.ready and bg.repairing and bg.wants_growth  # a repair is worth a freed core
     bg.report(_report(2))  # a job that ran while the update was on its way
-    assert not bg.ready and bg.info["stale_reports"] == 1
-    assert bg.info["vertices"] == 50  # its size is still shown
-    bg.report(_report(3, ready=False))  # repaired at the current version, not finished
-    assert not bg.ready
+    assert bg.repairing and bg.info["stale_reports"] == 1
+    assert bg.ready and bg.info["vertices"] == 50  # built still, its size still shown
+    bg.report(_report(3, repairing=True))  # repaired in part at the current version
+    assert bg.repairing
     bg.report(_report(3))
-    assert bg.ready and bg.info["scene_version"] == 3
+    assert bg.ready and not bg.repairing and bg.info["scene_version"] == 3
+    assert not bg.wants_growth  # no tuner: no target size to grow to in race time
 
 
 def _grown(version: int, ms: float, ready: bool) -> wire.Result:
@@ -62,7 +63,7 @@ def _grown(version: int, ms: float, ready: bool) -> wire.Result:
     )
 
 
-def test_the_outlook_measures_the_growth_that_readied_the_map_build_and_repair_apart():
+def test_the_outlook_measures_the_growth_that_built_the_map_and_the_queries_per_scene():
     bg = _background()
     out = bg.outlook
     assert out.remaining_ms() == 50.0  # a build never measured: one growth job's budget
@@ -74,21 +75,22 @@ def test_the_outlook_measures_the_growth_that_readied_the_map_build_and_repair_a
     for _ in range(10):
         out.query()
     bg.scene_changed(1)
-    assert not bg.ready
+    assert bg.ready and out.remaining_ms() == 0.0  # a scene change does not unbuild it
     assert out.queries_left() == 10  # ten queries per scene version so far
-    assert out.remaining_ms() == 0.0  # a repair never measured is assumed cheap
     out.query()
     out.query()
     assert out.queries_left() == 8
-    bg.report(_grown(1, 30.0, ready=True))  # the repair took 30 ms of growth
-    bg.scene_changed(2)
-    assert out.remaining_ms() == 30.0
-    bg.report(_grown(0, 10.0, ready=True))  # stale: from before the change, not ready
-    assert not bg.ready and out.remaining_ms() == 20.0
-    assert out.request() == (32.0, 4.0)  # rounded up and down to powers of two
-    assert bg.snapshot()["roadmap_outlook"]["took_ms"] == {"build": 200.0, "repair": 30.0}
+    assert bg.snapshot()["roadmap_outlook"] == {
+        "remaining_ms": 0.0,
+        "queries_left": 8.0,
+        "building": False,
+        "took_ms": 200.0,
+    }
     bg.worker_lost()  # a new worker builds from empty: the build's measure applies
-    assert out.remaining_ms() == 200.0
+    assert not bg.ready and out.remaining_ms() == 200.0
+    bg.report(_grown(1, 50.0, ready=False))
+    assert out.remaining_ms() == 150.0
+    assert out.request() == (256.0, 8.0)  # rounded up and down to powers of two
 
 
 def test_missed_queries_on_a_small_whole_map_raise_its_target_size_and_it_wants_growth():
@@ -119,4 +121,6 @@ def test_missed_queries_on_a_small_whole_map_raise_its_target_size_and_it_wants_
     assert snap["prm_queries"]["before_tuning"] == [1, 3]
     assert snap["prm_queries"]["recent"] == [1, 3]
     bg.observe_query(Status.INFEASIBLE, 1.0, wire.ROADMAP_NOT_READY)  # not the map's miss
+    repairing = "PRM-vis: start reaches 1 component(s)" + wire.ROADMAP_REPAIRING
+    bg.observe_query(Status.INFEASIBLE, 1.0, repairing)  # nor one of a map being repaired
     assert bg.snapshot()["prm_queries"]["after_tuning"] == [0, 0]

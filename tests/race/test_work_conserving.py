@@ -28,6 +28,12 @@ def _wait(pred, timeout=5.0) -> bool:
     return False
 
 
+def _repaired(roadmap: dict) -> bool:
+    """Built, and no part near a scene change awaits its re-check (until then the failed
+    query's core would repair the map)."""
+    return bool(roadmap.get("ready")) and not roadmap.get("repairing")
+
+
 def test_a_job_failing_at_once_is_followed_on_its_core_by_the_next_job(planar):
     """In a scene where every motion out of start and goal collides, a roadmap query answers
     infeasible within milliseconds (no attachment is free), while the RRT arm runs to the
@@ -48,7 +54,7 @@ def test_a_job_failing_at_once_is_followed_on_its_core_by_the_next_job(planar):
         assert _wait(lambda: s.snapshot()["roadmap"].get("ready"), 60)
         trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
         s.update_scene([Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in trap]).result(5)
-        assert _wait(lambda: s.snapshot()["roadmap"].get("ready"), 60)  # repaired
+        assert _wait(lambda: _repaired(s.snapshot()["roadmap"]), 60)
         s.observe(events.append)
         rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 1500, id="w")).result(20)
         assert rep.status == Status.TIMEOUT

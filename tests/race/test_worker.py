@@ -1,5 +1,6 @@
 """The worker's job handling in-process (the same WorkerState a worker process runs): solves,
-roadmap build, a scene change followed by the local roadmap repair."""
+roadmap build, a scene change followed by the local roadmap repair, the map answering from
+what the change did not touch until then."""
 
 import subprocess
 import sys
@@ -79,10 +80,12 @@ def test_roadmap_is_repaired_locally_after_an_obstacle_moves(planar):
     move = mutation_to_spec(Mutation(MutationOp.MOVE, "s1", pose=Pose(tuple(tip))))
     msg = ws.apply_scene(wire.SceneUpdate(mutations=[move], version=1))
     assert msg.version == 1 and msg.marked_vertices + msg.marked_edges > 0
-    assert not ws.roadmap_info().ready  # until repaired
+    info = ws.roadmap_info()
+    assert info.ready and info.repairing  # it answers from the rest until repaired
     rep = ws.run(_grow(2), CancelToken())
     assert rep.growth.stage == "repair" and rep.status == "solved"
-    assert ws.roadmap_info().ready and ws.roadmap.vertex_count <= before
+    info = ws.roadmap_info()
+    assert info.ready and not info.repairing and ws.roadmap.vertex_count <= before
     after = _query(ws, planar.start, planar.goal)
     if after.status == "solved":
         assert independent_collisions(planar.robot, ws.scene, np.array(after.solve.path)) == []
@@ -90,6 +93,62 @@ def test_roadmap_is_repaired_locally_after_an_obstacle_moves(planar):
     edges = ws.roadmap.edges()[ws.roadmap.edge_valid()]
     V = ws.roadmap.vertices()
     assert ws.world.check_motions(V[edges[:, 0]], V[edges[:, 1]]).all()
+
+
+def _onto_the_path(ws: WorkerState, planar) -> wire.SceneApplied:
+    """Move sphere s1 onto the middle of the map's path from start to goal."""
+    first = _query(ws, planar.start, planar.goal)
+    assert first.status == "solved"
+    mid = np.array(first.solve.path[len(first.solve.path) // 2])
+    tip = ws.world.robot.fk(mid)[0, -1, :3, 3]
+    move = mutation_to_spec(Mutation(MutationOp.MOVE, "s1", pose=Pose(tuple(tip))))
+    return ws.apply_scene(wire.SceneUpdate(mutations=[move], version=ws.scene.version + 1))
+
+
+def test_until_its_repair_the_map_answers_from_what_the_change_did_not_touch(planar):
+    """A dynamic roadmap: right after the change, queries skip what it may touch and answer
+    from the rest, and every path is free in the new scene (an independent dense re-check);
+    a miss says the map awaits its repair (the PRM tuner ignores it); a path kept meanwhile
+    is checked on the new scene and answers the next query; queries repair nothing."""
+    ws = _state()
+    for seed in range(4):
+        ws.run(_grow(seed), CancelToken())
+    msg = _onto_the_path(ws, planar)
+    assert msg.marked_vertices > 0
+    robot = ws.world.robot
+    rng = np.random.default_rng(5)
+    answers: dict[str, list] = {"solved": [], "infeasible": []}
+    while sum(map(len, answers.values())) < 30:
+        a, b = rng.uniform(robot.lower, robot.upper, (2, robot.dof))
+        if not (ws.world.is_valid(a) and ws.world.is_valid(b)):
+            continue
+        out = _query(ws, a, b)
+        assert out.status in answers, out.message  # never a path its check refused
+        answers[out.status].append((a, b))
+        if out.status == "solved":
+            assert independent_collisions(robot, ws.scene, np.array(out.solve.path)) == []
+        else:
+            assert out.message.endswith(wire.ROADMAP_REPAIRING), out.message
+    assert len(answers["solved"]) >= 10, answers
+    assert ws.roadmap_info().repairing
+    # a missed pair an RRT solves on the new scene: its path, kept while repairing,
+    # answers the same query next
+    for a, b in answers["infeasible"]:
+        solve = wire.Solve(job="s", arm="BiRRT-vis", start=list(a), goal=list(b),
+                           budget_ms=2000, seed=3)  # fmt: skip
+        found = ws.run(solve, CancelToken())
+        if found.status == "solved":
+            break
+    else:
+        raise AssertionError(f"no missed pair has a path: {len(answers['infeasible'])} missed")
+    path = found.solve.path
+    before = ws.roadmap.vertex_count
+    kept = ws.run(wire.RoadmapLearn(job="l", arm="PRM-vis", path=path), CancelToken())
+    assert kept.growth.stage == "learn" and ws.roadmap.vertex_count > before
+    after = _query(ws, a, b)
+    assert after.status == "solved", after.message
+    assert independent_collisions(robot, ws.scene, np.array(after.solve.path)) == []
+    assert ws.roadmap_info().repairing
 
 
 def test_added_obstacle_is_repaired_too(planar):

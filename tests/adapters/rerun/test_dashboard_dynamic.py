@@ -74,9 +74,12 @@ def test_a_real_run_read_back(tmp_path, planar):
                 sup.plan(PlanRequest(tuple(a), tuple(planar.goal), 800, id=f"q{n}")).result(60)
         assert not sup.tuner.history
         sup.update_scene([Mutation(MutationOp.REMOVE, m.id) for m in trap]).result(30)
-        # the map repaired for the freed scene first: until then a race keeps the growth job
-        # running on the map's core and asks the map nothing (CI once went 80 queries so)
-        assert _until(lambda: sup.snapshot()["roadmap"].get("ready"), 60.0)
+        # the map repaired for the freed scene first: until then its misses tell the tuner
+        # nothing (the part the trap touched awaits its re-check)
+        assert _until(
+            lambda: (rm := sup.snapshot()["roadmap"]).get("ready") and not rm.get("repairing"),
+            60.0,
+        )
         n = 3
         while not sup.tuner.history and n < 120:  # queries the map misses and the RRT solves
             a, b = rng.uniform(planar.robot.lower, planar.robot.upper, (2, 2))
