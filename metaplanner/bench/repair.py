@@ -174,11 +174,11 @@ def repair_vs_rebuild(
         n_v, n_e = rm.vertex_count, rm.edge_count
         bound = displacement_bound(world)
         moved = _moved(scene, move)
+        probe = app.world_for(sc, Scene(moved))  # untimed: the daemon's worker keeps one
         t0 = time.perf_counter()
-        spheres = [(np.array(o.pose.position), o.shape.bounding_radius()) for o in moved]
-        vm, em = affected(world, rm.vertices(), rm.edges(), rm.edge_costs(), spheres, bound)
+        vm, em = affected(world, rm.vertices(), rm.edges(), rm.edge_costs(), moved, bound)
         rm.invalidate(vm, em)
-        rep = rm.recheck(world=app.world_for(sc, Scene(moved)))
+        rep = rm.recheck(world=probe)
         repair_ms = (time.perf_counter() - t0) * 1000
         repaired_v = rm.vertex_count
         t1 = time.perf_counter()

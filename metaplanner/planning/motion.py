@@ -58,6 +58,7 @@ class MotionChecker:
 
     def __init__(self, robot: Robot, self_collision: bool | None = None) -> None:
         from metaplanner.planning.collision.core import CollisionCore  # numba: only if used
+        from metaplanner.planning.collision.tables import shape_box
 
         self.robot = robot
         self.metric = Metric.of(robot)
@@ -73,6 +74,9 @@ class MotionChecker:
         spheres = [shape_sphere(s) for s in self.shapes]
         self._gshape_centre = np.array([np.append(c, 1.0) for c, _ in spheres]).reshape(-1, 4)
         self._gradius = np.array([r for _, r in spheres])
+        boxes = [shape_box(s) for s in self.shapes]
+        self._gbox_centre = np.array([c for c, _ in boxes]).reshape(-1, 3)
+        self._gbox_half = np.array([h for _, h in boxes]).reshape(-1, 3)
         adjacent = robot.adjacent_pairs()
         gp = self._gpart.tolist()
         self.self_pairs = [
@@ -124,6 +128,15 @@ class MotionChecker:
         poses = self.geometry_poses(np.atleast_2d(q))
         c = self._gshape_centre
         return (poses[:, :, :3, :3] @ c[:, :3, None])[..., 0] + poses[:, :, :3, 3], self._gradius
+
+    def shape_boxes(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Oriented boxes around every robot shape: (N, G, 3) world centres, (N, G, 3, 3)
+        rotations (columns: the box's axes) and (G, 3) half extents. Much tighter than the
+        spheres for a flat shape (a door's panel)."""
+        poses = self.geometry_poses(np.atleast_2d(q))
+        rot = poses[:, :, :3, :3]
+        centres = (rot @ self._gbox_centre[:, :, None])[..., 0] + poses[:, :, :3, 3]
+        return centres, rot, self._gbox_half
 
     # -- undecided pairs ---------------------------------------------------------------------
     def _settle(self, q: np.ndarray) -> bool:

@@ -171,13 +171,12 @@ class WorkerState:
             if self._repair_bound is None:
                 self._repair_bound = displacement_bound(self.world)
             moved = {m.id for m in muts}
-            spheres = [self.world.bounding_sphere(o) for o in changed if o.id in moved]
             vm, em = affected(
                 self.world,
                 self.roadmap.vertices(),
                 self.roadmap.edges(),
                 self.roadmap.edge_costs(),
-                spheres,
+                [o for o in changed if o.id in moved],
                 self._repair_bound,
             )
             marked = self.roadmap.invalidate(vm, em)

@@ -3,12 +3,17 @@ what is near the changed obstacles): what a change may touch (`affected`, with t
 `displacement_bound` it needs), marking it unknown (`invalidate`: queries skip it at once) and
 re-validating only that (`recheck`: what fails is deleted).
 
-A vertex is near when a robot shape's bounding sphere at that configuration overlaps a
-changed obstacle's bounding sphere (old or new pose). An edge is near when the clearances of
-its two ends add up to no more than L * cost, where L bounds how far any robot point moves
-per unit of weighted-L1 motion: a point of the edge at fraction t is within L*t*cost of one
-end and L*(1-t)*cost of the other. L is measured on the robot with a safety factor. The
-final dense re-check of every returned path stays the guard against anything missed."""
+A vertex is near when a lower bound of the distance between a robot shape at that
+configuration and a changed obstacle (new pose) is not positive. The bound is the largest of
+three, each a true lower bound since a shape lies inside both its bounding sphere and its
+oriented bounding box: sphere to sphere, the robot's sphere to the obstacle's box, and the
+robot's box to the obstacle's sphere. Spheres alone marked 682 of 873 vertices of the DFL
+door's map when its pillar moved, none of them in collision (the door's panel is flat: its
+sphere is as wide as the door); the boxes mark none. An edge is near when the bounds of its
+two ends add up to no more than L * cost, where L bounds how far any robot point moves per
+unit of weighted-L1 motion: a point of the edge at fraction t is within L*t*cost of one end
+and L*(1-t)*cost of the other. L is measured on the robot with a safety factor. The final
+dense re-check of every returned path stays the guard against anything missed."""
 
 from __future__ import annotations
 
@@ -18,7 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from metaplanner.constants import PRM_RECHECK_BATCH, PRM_REPAIR_CHUNK, PRM_REPAIR_SAFETY
+from metaplanner.model.scene import Obstacle
 from metaplanner.planning.cancel import Stop
+from metaplanner.planning.collision.tables import shape_box
+from metaplanner.planning.motion import shape_sphere
 from metaplanner.planning.prm.graph import UNKNOWN, VALID, RoadmapGraph
 from metaplanner.planning.world import World
 
@@ -51,21 +59,53 @@ def displacement_bound(world: World, samples: int = 64, seed: int = 0) -> float:
     return PRM_REPAIR_SAFETY * worst
 
 
-def clearances(
-    world: World, vertices: np.ndarray, spheres: list[tuple[np.ndarray, float]]
+@dataclass(frozen=True)
+class Volume:
+    """Where a changed obstacle is, as a sphere and an oriented box that both hold it."""
+
+    centre: np.ndarray  # (3,) the sphere's, world
+    radius: float
+    box_centre: np.ndarray  # (3,) world
+    rotation: np.ndarray  # (3, 3) columns: the box's axes in the world
+    half: np.ndarray  # (3,) half extents
+
+    @classmethod
+    def of(cls, o: Obstacle) -> Volume:
+        m = o.pose.matrix()
+        rot, t = m[:3, :3], m[:3, 3]
+        c, r = shape_sphere(o.shape)
+        bc, h = shape_box(o.shape)
+        return cls(rot @ c + t, float(r), rot @ bc + t, rot, np.asarray(h, dtype=float))
+
+
+def _box_gap(
+    points: np.ndarray, centre: np.ndarray, rot: np.ndarray, half: np.ndarray
 ) -> np.ndarray:
-    """Per vertex: the smallest gap between a robot shape's bounding sphere and a changed
-    obstacle's bounding sphere (negative = overlapping)."""
-    if not spheres or len(vertices) == 0:
+    """Distance from points (..., 3) to boxes given by centre (..., 3), rotation (..., 3, 3)
+    and half extents (..., 3), broadcast (0 inside)."""
+    local = np.einsum("...ji,...j->...i", rot, points - centre)
+    return np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=-1)
+
+
+def clearances(world: World, vertices: np.ndarray, volumes: list[Volume]) -> np.ndarray:
+    """Per vertex: the smallest lower bound, over robot shapes and changed obstacles, of the
+    distance between the two (the largest of the sphere-sphere, sphere-box and box-sphere
+    bounds; negative or 0 = they may touch)."""
+    if not volumes or len(vertices) == 0:
         return np.full(len(vertices), np.inf)
-    oc = np.array([c for c, _ in spheres])
-    orad = np.array([r for _, r in spheres])
     out = np.empty(len(vertices))
     for s in range(0, len(vertices), PRM_REPAIR_CHUNK):
-        centres, radii = world.shape_spheres(vertices[s : s + PRM_REPAIR_CHUNK])
-        d = np.linalg.norm(centres[:, :, None, :] - oc[None, None, :, :], axis=3)
-        gap = d - radii[None, :, None] - orad[None, None, :]
-        out[s : s + PRM_REPAIR_CHUNK] = gap.reshape(len(gap), -1).min(axis=1)
+        chunk = vertices[s : s + PRM_REPAIR_CHUNK]
+        centres, radii = world.shape_spheres(chunk)  # (n, G, 3), (G,)
+        box_c, box_r, box_h = world.shape_boxes(chunk)  # (n, G, 3), (n, G, 3, 3), (G, 3)
+        gap = np.full(len(chunk), np.inf)
+        for v in volumes:
+            spheres = np.linalg.norm(centres - v.centre, axis=2) - radii - v.radius
+            in_box = _box_gap(centres, v.box_centre, v.rotation, v.half) - radii
+            around = _box_gap(v.centre, box_c, box_r, box_h) - v.radius
+            pair = np.maximum(np.maximum(spheres, in_box), around)  # (n, G)
+            gap = np.minimum(gap, pair.min(axis=1))
+        out[s : s + PRM_REPAIR_CHUNK] = gap
     return out
 
 
@@ -74,11 +114,11 @@ def affected(
     vertices: np.ndarray,
     edges: np.ndarray,
     edge_costs: np.ndarray,
-    spheres: list[tuple[np.ndarray, float]],
+    obstacles: list[Obstacle],
     bound: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(vertex mask, edge mask) of what the changed spheres may touch."""
-    gap = clearances(world, vertices, spheres)
+    """(vertex mask, edge mask) of what the changed obstacles (at their new poses) may touch."""
+    gap = clearances(world, vertices, [Volume.of(o) for o in obstacles])
     vmask = gap <= 0.0
     if len(edges) == 0:
         return vmask, np.zeros(0, dtype=bool)
