@@ -135,6 +135,10 @@ PRM_SAME_STATE = 1e-12
 #: times, then searches without one.
 PRM_SEARCH_SLACK = 1.3
 PRM_SEARCH_WIDENINGS = 3
+#: Paths a query tries over edges a scene change left unknown, when the checked part of the
+#: map cannot connect start and goal (each try checks the unknown edges of its path in one
+#: batch; the next avoids the blocked ones).
+PRM_LAZY_ROUNDS = 8
 #: Edges re-checked per batched motion call during a repair (the stop is polled between
 #: batches: a cancelled repair stops within a few milliseconds).
 PRM_RECHECK_BATCH = 128

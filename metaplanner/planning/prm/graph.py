@@ -3,8 +3,9 @@ capacity doubling, a union-find forest for the components, nearest neighbours un
 weighted-L1 metric, and the graph the query searches.
 
 Every vertex and edge has a state: UNKNOWN ones (marked by a repair) are skipped by queries
-and new connections until they are re-checked; invalid ones are deleted outright. Indices
-stay fixed until `compact` deletes and renumbers (keeping order).
+and new connections until they are re-checked (a query that cannot connect without them may
+check the unknown edges of a path itself, `validate_edge`); invalid ones are deleted outright.
+Indices stay fixed until `compact` deletes and renumbers (keeping order).
 """
 
 from __future__ import annotations
@@ -184,6 +185,18 @@ class RoadmapGraph:
         m, vs = self.m, self.vstate
         return (self.es[:m] == VALID) & (vs[self.eu[:m]] == VALID) & (vs[self.ev[:m]] == VALID)
 
+    def unknown_edges(self) -> np.ndarray:
+        """Edges awaiting their re-check between valid vertices: a query may check them."""
+        m, vs = self.m, self.vstate
+        return (self.es[:m] == UNKNOWN) & (vs[self.eu[:m]] == VALID) & (vs[self.ev[:m]] == VALID)
+
+    def validate_edge(self, j: int) -> None:
+        """An unknown edge between valid vertices checked free: usable, its ends' components
+        join."""
+        self.es[j] = VALID
+        self._union(int(self.eu[j]), int(self.ev[j]))
+        self.version += 1
+
     def relabel(self) -> None:
         """Recompute the union-find forest and the component counts from the usable graph
         (after vertices or edges changed state or were deleted)."""
@@ -336,17 +349,20 @@ class RoadmapGraph:
     def search_graph(self) -> csr_matrix:
         """The usable edges, both directions, weighted by cost (cached per version)."""
         if self._csr_at != self.version or self._csr is None:
-            from scipy.sparse import csr_matrix
-
-            n, m = self.n, self.m
-            ok = self.usable_edges()
-            u, v, c = self.eu[:m][ok], self.ev[:m][ok], self.ec[:m][ok]
-            self._csr = csr_matrix(
-                (np.concatenate([c, c]), (np.concatenate([u, v]), np.concatenate([v, u]))),
-                shape=(n, n),
-            )
+            self._csr = self.edge_graph(self.usable_edges())
             self._csr_at = self.version
         return self._csr
+
+    def edge_graph(self, edges: np.ndarray) -> csr_matrix:
+        """The edges of a mask over them, both directions, weighted by cost."""
+        from scipy.sparse import csr_matrix
+
+        m = self.m
+        u, v, c = self.eu[:m][edges], self.ev[:m][edges], self.ec[:m][edges]
+        return csr_matrix(
+            (np.concatenate([c, c]), (np.concatenate([u, v]), np.concatenate([v, u]))),
+            shape=(self.n, self.n),
+        )
 
     def valid_count(self) -> int:
         return self.n - self.n_unknown

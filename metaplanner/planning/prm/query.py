@@ -1,19 +1,37 @@
 """The roadmap's query stage (SamPP section 3.5): connect start and goal, nearest vertex
 first, to a common component, then Dijkstra on the weighted-L1 edge costs. Deterministic for
-a given map: no randomness."""
+a given map: no randomness.
+
+After a scene change the edges it may touch are unknown until the repair re-checks them
+(planning/prm/repair.py). When the checked part of the map cannot connect start and goal,
+the query tries the whole map as Lazy PRM does (Bohlin & Kavraki 2000): the shortest path
+over checked and unknown edges, its unknown edges checked in order, each free one valid from
+then on, the blocked ones avoided by the next try (PRM_LAZY_ROUNDS tries). On vishard10's arm a
+wall moving 10 cm leaves every edge unknown (a long edge of a 10-joint arm sweeps far), so
+until its repair the map answered nothing."""
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from metaplanner.constants import PRM_SAME_STATE, PRM_SEARCH_SLACK, PRM_SEARCH_WIDENINGS
+from metaplanner.constants import (
+    PRM_LAZY_ROUNDS,
+    PRM_SAME_STATE,
+    PRM_SEARCH_SLACK,
+    PRM_SEARCH_WIDENINGS,
+)
 from metaplanner.planning.cancel import Stop
-from metaplanner.planning.prm.graph import RoadmapGraph
+from metaplanner.planning.prm.graph import VALID, RoadmapGraph
 from metaplanner.planning.prm.params import PrmParams
 from metaplanner.planning.results import RawSolve, Status
 from metaplanner.planning.world import World
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
 
 #: How a query's message begins when start or goal had no vertex within max_conn_dist (the
 #: PRM tuner widens the distance first for these: more vertices tried or kept cannot help).
@@ -85,6 +103,10 @@ def query(
                 if c in attached[other]:
                     common = c
                     break
+    if common < 0 and (lazy := _lazy(graph, world, attached, stop, name)) is not None:
+        if isinstance(lazy, RawSolve):
+            return lazy
+        return RawSolve(Status.SOLVED, _states(graph, world, lazy, start, goal))
     if common < 0:
         ns, ng = len(attached["start"]), len(attached["goal"])
         return RawSolve(
@@ -97,27 +119,89 @@ def query(
     if (why := stop.reason()) is not None:
         return RawSolve(why, message=f"{name}: stopped before the graph search")
     nodes = shortest(graph, attached["start"][common], attached["goal"][common], name)
+    return RawSolve(Status.SOLVED, _states(graph, world, nodes, start, goal))
+
+
+def _states(
+    graph: RoadmapGraph, world: World, nodes: np.ndarray, start: np.ndarray, goal: np.ndarray
+) -> np.ndarray:
+    """start, the path's vertices, goal: repeated states once."""
     metric = world.metric
     states = [start]
-    for s in V[nodes]:
+    for s in graph.V[nodes]:
         if metric.distance(states[-1], s) > PRM_SAME_STATE:
             states.append(s)
     if metric.distance(states[-1], goal) > PRM_SAME_STATE or len(states) == 1:
         states.append(goal)
     else:
         states[-1] = goal
-    return RawSolve(Status.SOLVED, np.array(states))
+    return np.array(states)
 
 
-def shortest(graph: RoadmapGraph, s: int, g: int, name: str) -> np.ndarray:
-    """Vertex indices of a shortest path s -> g (same component): Dijkstra bounded to
-    PRM_SEARCH_SLACK x the weighted-L1 distance (a lower bound of the path cost), widened
-    until g is reached; a bounded search is exact for what it reaches."""
+def _lazy(
+    graph: RoadmapGraph,
+    world: World,
+    attached: dict[str, dict[int, int]],
+    stop: Stop,
+    name: str,
+) -> np.ndarray | RawSolve | None:
+    """Vertex indices of a path between an attachment of the start and one of the goal over
+    checked and unknown edges, its unknown edges now checked free (see the module's
+    docstring); a RawSolve when stopped; None when there is none within PRM_LAZY_ROUNDS."""
+    from scipy.sparse.csgraph import connected_components
+
+    unknown = graph.unknown_edges()
+    if not unknown.any() or not attached["start"] or not attached["goal"]:
+        return None
+    m, V = graph.m, graph.V
+    eu, ev = graph.eu[:m], graph.ev[:m]
+    blocked = np.zeros(m, dtype=bool)
+    for _ in range(PRM_LAZY_ROUNDS):
+        usable = (graph.usable_edges() | graph.unknown_edges()) & ~blocked
+        csr = graph.edge_graph(usable)
+        labels = connected_components(csr, directed=False)[1]
+        ends = [
+            (s, g)
+            for s in attached["start"].values()
+            for g in attached["goal"].values()
+            if labels[s] == labels[g]
+        ]
+        if not ends:
+            return None
+        nodes = shortest(graph, *ends[0], name, csr)
+        steps = []  # (edge, from, to) of the path's unknown edges, in the path's direction
+        for a, b in itertools.pairwise(nodes.tolist()):
+            between = usable & (((eu == a) & (ev == b)) | ((eu == b) & (ev == a)))
+            j = int(np.flatnonzero(between)[np.argmin(graph.ec[:m][between])])
+            if graph.es[j] != VALID:
+                steps.append((j, a, b))
+        if (why := stop.reason()) is not None:
+            return RawSolve(why, message=f"{name}: stopped while checking unknown edges")
+        if not steps:
+            return nodes
+        j, a, b = (np.asarray(x) for x in zip(*steps, strict=True))
+        free = world.check_motions(V[a], V[b])
+        for k in j[free].tolist():
+            graph.validate_edge(k)
+        if free.all():
+            return nodes
+        blocked[j[~free]] = True
+    return None
+
+
+def shortest(
+    graph: RoadmapGraph, s: int, g: int, name: str, csr: csr_matrix | None = None
+) -> np.ndarray:
+    """Vertex indices of a shortest path s -> g (same component of csr, by default the usable
+    edges): Dijkstra bounded to PRM_SEARCH_SLACK x the weighted-L1 distance (a lower bound of
+    the path cost), widened until g is reached; a bounded search is exact for what it
+    reaches."""
     from scipy.sparse.csgraph import dijkstra
 
     if s == g:
         return np.array([s])
-    csr = graph.search_graph()
+    if csr is None:
+        csr = graph.search_graph()
     limit = PRM_SEARCH_SLACK * graph.metric.distance(graph.V[s], graph.V[g]) + 1e-9
     for _ in range(PRM_SEARCH_WIDENINGS):
         dist, pred = dijkstra(csr, directed=True, indices=s, return_predecessors=True, limit=limit)

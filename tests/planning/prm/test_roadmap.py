@@ -369,6 +369,7 @@ def test_invalidate_and_recheck_repair_the_map(planar):
     m = rm.edge_count
     assert rm.invalidate(np.ones(n, dtype=bool)) == (n, m)
     assert rm.query(start, goal, None, Stop(5.0)).status == Status.INFEASIBLE  # all unknown
+    # (every vertex unknown: no attachment, so no path over the unknown edges either)
     rep = rm.recheck()
     assert rep.complete and rep.vertices_checked == n and rep.vertices_dropped >= 1
     assert rep.edges_dropped > 0 and rm.edge_count == m - rep.edges_dropped
@@ -381,6 +382,38 @@ def test_invalidate_and_recheck_repair_the_map(planar):
         assert_path_ok(world, r.path, start, goal)
     else:
         assert r.status == Status.INFEASIBLE
+
+
+def test_a_query_checks_the_unknown_edges_of_its_path_itself(planar):
+    """Every edge unknown (a change that may touch them all) and an obstacle on the map's
+    path: the query still answers before any repair, over edges it checks on the way, never
+    through the obstacle; the edges it found free are valid from then on, the rest unknown."""
+    scene = planar.scene()
+    world = CollisionWorld(planar.robot, scene)
+    rm = Roadmap(world, CLA)
+    rm.build(np.random.default_rng(8), Stop(20.0))
+    start, goal = planar.start, planar.goal
+    first = rm.query(start, goal, None, Stop(5.0))
+    assert first.status == Status.SOLVED
+    n, m = rm.vertex_count, rm.edge_count
+    target = first.path[len(first.path) // 2]
+    tip = planar.robot.fk(target)[0][-1][:3, 3]
+    scene.apply(Mutation(MutationOp.UPSERT, "new", Shape("sphere", radius=0.05), Pose(tuple(tip))))
+    assert not world.check_path_dense(first.path)  # the map's old path is blocked now
+    rm.invalidate(np.zeros(n, dtype=bool), np.ones(m, dtype=bool))
+    assert not rm.edge_valid().any()
+    r = rm.query(start, goal, None, Stop(5.0))
+    assert r.status == Status.SOLVED, r.message
+    assert_path_ok(world, r.path, start, goal)
+    checked = int(rm.edge_valid().sum())
+    assert 1 <= checked < m  # its own path's edges, not the map's
+    again = rm.query(start, goal, None, Stop(5.0))  # on checked edges alone now
+    assert again.status == Status.SOLVED and int(rm.edge_valid().sum()) == checked
+    assert np.array_equal(again.path, r.path)
+    stopped = CancelToken()
+    stopped.cancel()
+    rm.invalidate(np.zeros(n, dtype=bool), np.ones(m, dtype=bool))
+    assert rm.query(start, goal, None, Stop(5.0, stopped)).status == Status.CANCELLED
 
 
 def test_clean_map_rate_deletes_unconnected_states(walled):
