@@ -67,7 +67,8 @@ class CancellableWorld:
     world refuses every check once the token is tripped, so a loser stops within one check
     (or one batch of the certified check). Used for single-query solves and for a roadmap
     query's own checks (its start and goal, the path's shortcut and proof): a roadmap query
-    changes the map only by dropping an edge its proof refused, whole; growth, repair and
+    changes the map only by dropping an edge its proof refused, whole, and by marking valid
+    the unknown edges of its path once their batch checked free; growth, repair and
     kept paths stop at their own batch boundaries, so the map is never left half-updated."""
 
     def __init__(self, world: World, token: CancelToken) -> None:
