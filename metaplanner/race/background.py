@@ -5,14 +5,15 @@ to a size limit). Once built it is ready, and stays so through scene changes: th
 what a change may touch unknown and answers queries from the rest, valid in the new scene, at
 once (a dynamic roadmap); its growth jobs re-check the unknown part (the repair) before they
 grow it again. The old rule, not ready until repaired, kept the map of a door whose pillar
-moves every 10 queries out of most races: race-bench, scara-door's switching stream, rrt+prm
-p95 4.8 -> 3.1 ms; vishard10's, p50 3.5 -> 2.2 ms. A race may also give a core to growth (the
-policy's roadmap_grow job), or query the map once it is ready. A path another arm found for a query the map could not connect is sent to the map's
-worker to keep (`learn`: the pieces it crosses join). The PRM tuner watches the queries'
-outcomes and retunes the roadmap's parameters on the worker, which keeps its map, and the
-map's target size here: while a ready map is below it, a core that a failed roadmap query
-freed grows the map (the policy's refill; a busy client's closed loop leaves no idle time to
-grow it in). What the worker reports last is `info`.
+moves every 10 queries out of most races (race-bench's switching streams, rrt+prm: p95 on
+scara-door 3.5 -> 2.9 ms, p50 on vishard10-two-walls 3.6 -> 2.4 ms). A race may also give a
+core to growth (the policy's roadmap_grow job), or query the map once it is ready. A path
+another arm found for a query the map could not connect is sent to the map's worker to keep
+(`learn`: the pieces it crosses join). The PRM tuner watches the queries' outcomes and
+retunes the roadmap's parameters on the worker, which keeps its map, and the map's target
+size here: while a ready map is below it, a core that a failed roadmap query freed grows the
+map (the policy's refill; a busy client's closed loop leaves no idle time to grow it in).
+What the worker reports last is `info`.
 
 Events emitted here: prm_retune {old, new, reason}.
 """

@@ -5,10 +5,10 @@ a given map: no randomness.
 After a scene change the edges it may touch are unknown until the repair re-checks them
 (planning/prm/repair.py). When the checked part of the map cannot connect start and goal,
 the query tries the whole map as Lazy PRM does (Bohlin & Kavraki 2000): the shortest path
-over checked and unknown edges, its unknown edges checked in order, each free one valid from
-then on, the blocked ones avoided by the next try (PRM_LAZY_ROUNDS tries). On vishard10's arm a
-wall moving 10 cm leaves every edge unknown (a long edge of a 10-joint arm sweeps far), so
-until its repair the map answered nothing."""
+over checked and unknown edges, its unknown edges checked in one batch, the free ones valid
+from then on, the blocked ones avoided by the next try (PRM_LAZY_ROUNDS tries). On
+vishard10's arm a wall moving 10 cm leaves every edge unknown (a long edge of a 10-joint arm
+sweeps far), so until its repair the map answered nothing."""
 
 from __future__ import annotations
 
