@@ -85,6 +85,8 @@ class Background:
         self.recent_outcomes: deque[bool] = deque(maxlen=TUNER_RECENT_QUERIES)
         self.keep_paths = keep_paths
         self.paths_learned = 0  # paths of other arms sent for the map to keep
+        #: the map's worker's acknowledgement of the latest scene update it applied
+        self.last_change: dict[str, int] | None = None
         if arm and tune:
             self.tuner = _make_tuner(registry.get(arm).params(self.params).as_dict(), max_vertices)
             self.target_vertices = int(self.tuner.params["target_vertices"])
@@ -184,6 +186,15 @@ class Background:
             self.info = {**self.info, "repairing": True}  # until a report of this version
             self.outlook.scene_changed()
 
+    def scene_applied(self, msg: wire.SceneApplied) -> None:
+        """The map's worker applied a scene update: its version and the vertices and edges
+        it marked unknown (how much of the map the change hides until the repair)."""
+        self.last_change = {
+            "scene_version": msg.version,
+            "marked_vertices": msg.marked_vertices,
+            "marked_edges": msg.marked_edges,
+        }
+
     def worker_lost(self) -> None:
         self.info = dict(_EMPTY)
         self.outlook.worker_lost()
@@ -257,6 +268,7 @@ class Background:
             },
             "prm_tuning": [c.as_dict() for c in self.tuner.history] if self.tuner else [],
             "roadmap_outlook": self.outlook.snapshot() if self.arm else None,
+            "roadmap_change": dict(self.last_change) if self.last_change else None,
         }
 
 

@@ -52,6 +52,9 @@ class WorkerReports:
             self._obs.emit("worker_ready", worker=slot, pid=msg.pid, generation=generation)
         elif isinstance(msg, wire.Fatal):
             log.error("worker %d cannot run: %s", slot, msg.message)
+        elif isinstance(msg, wire.SceneApplied):
+            if slot == ROADMAP_SLOT:
+                self._background.scene_applied(msg)
         elif isinstance(msg, wire.Result):
             run = self._slots.finished(slot, msg.job)
             if run is not None:

@@ -109,6 +109,9 @@ class ReadQueries:
                 "queries": snap.get("prm_queries"),
                 # what growth in race time would still cost and serve (race/roadmap_outlook.py)
                 "outlook": snap.get("roadmap_outlook"),
+                # the map's worker's acknowledgement of the latest scene update: its version
+                # and the vertices and edges it marked unknown until the repair
+                "change": snap.get("roadmap_change"),
             },
             workers=snap["workers"],
             counters=self._counters.snapshot(self._triggers.dropped),

@@ -4,13 +4,18 @@ repair is done. A built map stays ready (it answers from what no change touched)
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from metaplanner import app
+from metaplanner.model.geometry import Pose
+from metaplanner.model.scene import Mutation, MutationOp
 from metaplanner.planning.results import Status
 from metaplanner.race import wire
 from metaplanner.race.background import Background
 from metaplanner.race.events import Observers
+from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
 
 
 def _background() -> Background:
@@ -124,3 +129,28 @@ def test_missed_queries_on_a_small_whole_map_raise_its_target_size_and_it_wants_
     repairing = "PRM-vis: start reaches 1 component(s)" + wire.ROADMAP_REPAIRING
     bg.observe_query(Status.INFEASIBLE, 1.0, repairing)  # nor one of a map being repaired
     assert bg.snapshot()["prm_queries"]["after_tuning"] == [0, 0]
+
+
+def test_the_map_workers_acknowledgement_says_what_a_change_hid(planar):
+    """A real supervisor and workers: after a sphere moves onto the map's path, `stats`
+    shows the map's worker's acknowledgement of that scene version and what it marked."""
+    sup = app.supervisor(SupervisorConfig("planar-2link-spheres", workers=2, policy="rrt+prm"))
+    sup.start(wait_ready=120)
+    try:
+        end = time.monotonic() + 60
+        while not sup.snapshot()["roadmap"].get("ready") and time.monotonic() < end:
+            time.sleep(0.05)
+        assert sup.snapshot()["roadmap_change"] is None  # no change yet
+        rep = sup.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 2000)).result(30)
+        mid = np.array(rep.path[len(rep.path) // 2])
+        tip = planar.robot.fk(mid)[0][-1][:3, 3]
+        version = sup.update_scene([Mutation(MutationOp.MOVE, "s1", pose=Pose(tuple(tip)))])
+        version = version.result(10)
+        end = time.monotonic() + 10
+        while sup.snapshot()["roadmap_change"] is None and time.monotonic() < end:
+            time.sleep(0.01)
+        change = sup.snapshot()["roadmap_change"]
+        assert change is not None and change["scene_version"] == version
+        assert change["marked_vertices"] + change["marked_edges"] > 0
+    finally:
+        sup.close()

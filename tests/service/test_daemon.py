@@ -593,6 +593,7 @@ def test_stats_have_arms_allocation_prm_and_counters(client: PlannerClient):
     outlook = st.prm["outlook"]  # the roadmap's growth outlook, measured by this daemon
     assert outlook["queries_left"] >= 1 and outlook["remaining_ms"] >= 0
     assert {"building", "took_ms"} <= set(outlook)
+    assert "change" in st.prm  # the map's worker's acknowledgement of the latest scene update
     assert st.prm["target_vertices"] >= 1  # the tuner's target size for the map
     assert {"before_tuning", "after_tuning", "recent", "paths_learned"} <= set(st.prm["queries"])
     c = st.counters
