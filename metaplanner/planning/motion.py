@@ -72,7 +72,7 @@ class MotionChecker:
             np.stack([pl.pose.matrix() for _, pl in placed]) if placed else np.zeros((0, 4, 4))
         )
         spheres = [shape_sphere(s) for s in self.shapes]
-        self._gshape_centre = np.array([np.append(c, 1.0) for c, _ in spheres]).reshape(-1, 4)
+        self._gshape_centre = np.array([c for c, _ in spheres]).reshape(-1, 3)
         self._gradius = np.array([r for _, r in spheres])
         boxes = [shape_box(s) for s in self.shapes]
         self._gbox_centre = np.array([c for c, _ in boxes]).reshape(-1, 3)
@@ -126,17 +126,17 @@ class MotionChecker:
     def shape_spheres(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounding spheres of every robot shape: (N, G, 3) world centres and (G,) radii."""
         poses = self.geometry_poses(np.atleast_2d(q))
-        c = self._gshape_centre
-        return (poses[:, :, :3, :3] @ c[:, :3, None])[..., 0] + poses[:, :, :3, 3], self._gradius
+        return _placed(poses, self._gshape_centre), self._gradius
 
-    def shape_boxes(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Oriented boxes around every robot shape: (N, G, 3) world centres, (N, G, 3, 3)
-        rotations (columns: the box's axes) and (G, 3) half extents. Much tighter than the
-        spheres for a flat shape (a door's panel)."""
+    def shape_bounds(self, q: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Bounding spheres and oriented boxes of every robot shape, from one forward
+        kinematics: (N, G, 3) sphere centres, (G,) radii, (N, G, 3) box centres, (N, G, 3, 3)
+        box rotations (columns: its axes) and (G, 3) half extents. A box is much tighter than
+        the sphere for a flat shape (a door's panel)."""
         poses = self.geometry_poses(np.atleast_2d(q))
-        rot = poses[:, :, :3, :3]
-        centres = (rot @ self._gbox_centre[:, :, None])[..., 0] + poses[:, :, :3, 3]
-        return centres, rot, self._gbox_half
+        spheres = _placed(poses, self._gshape_centre)
+        boxes = _placed(poses, self._gbox_centre)
+        return spheres, self._gradius, boxes, poses[:, :, :3, :3], self._gbox_half
 
     # -- undecided pairs ---------------------------------------------------------------------
     def _settle(self, q: np.ndarray) -> bool:
@@ -287,3 +287,8 @@ class MotionChecker:
             if code == HIT or not self._settle(state):
                 return False
             pos = end + 1
+
+
+def _placed(poses: np.ndarray, local: np.ndarray) -> np.ndarray:
+    """(N, G, 3) world positions of each shape's local point (G, 3) under poses (N, G, 4, 4)."""
+    return (poses[:, :, :3, :3] @ local[:, :, None])[..., 0] + poses[:, :, :3, 3]

@@ -155,9 +155,10 @@ def _lazy(
         return None
     m, V = graph.m, graph.V
     eu, ev = graph.eu[:m], graph.ev[:m]
+    tried = graph.usable_edges() | unknown  # (validating an edge keeps it in)
     blocked = np.zeros(m, dtype=bool)
     for _ in range(PRM_LAZY_ROUNDS):
-        usable = (graph.usable_edges() | graph.unknown_edges()) & ~blocked
+        usable = tried & ~blocked
         csr = graph.edge_graph(usable)
         labels = connected_components(csr, directed=False)[1]
         ends = [

@@ -96,8 +96,7 @@ def clearances(world: World, vertices: np.ndarray, volumes: list[Volume]) -> np.
     out = np.empty(len(vertices))
     for s in range(0, len(vertices), PRM_REPAIR_CHUNK):
         chunk = vertices[s : s + PRM_REPAIR_CHUNK]
-        centres, radii = world.shape_spheres(chunk)  # (n, G, 3), (G,)
-        box_c, box_r, box_h = world.shape_boxes(chunk)  # (n, G, 3), (n, G, 3, 3), (G, 3)
+        centres, radii, box_c, box_r, box_h = world.shape_bounds(chunk)
         gap = np.full(len(chunk), np.inf)
         for v in volumes:
             spheres = np.linalg.norm(centres - v.centre, axis=2) - radii - v.radius
