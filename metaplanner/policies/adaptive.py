@@ -12,14 +12,23 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from metaplanner.policies.base import AllocationRequest, Job, PolicyBase
-from metaplanner.policies.hedging import Outlook, multisets, n_multisets, outlook
+from metaplanner.policies.base import AllocationRequest, Job, JobOutcome, PolicyBase
+from metaplanner.policies.hedging import (
+    Outlook,
+    multisets,
+    n_multisets,
+    outlook,
+    with_fallback,
+)
 from metaplanner.policies.restarts import restart_cutoff
 
 if TYPE_CHECKING:
     from metaplanner.policies.statistics import TimeToSolutionStats
 
 log = logging.getLogger(__name__)
+
+#: The roadmap query's misses whose durations estimate when its core is refilled.
+MISS_WINDOW = 32
 
 
 @dataclass(frozen=True)
@@ -69,6 +78,10 @@ class AdaptiveConfig:
         fresh seed (policies/restarts.py; judged on the informed part of the arm's curve
         only); the cutoffs go with the decision (`restart_ms`). False = every run goes on to
         its end.
+    query_fallback: True (default) = a roadmap query is scored with the solve its core gets
+        when it misses (hedging.with_fallback), after the upper quartile of its last
+        MISS_WINDOW misses' durations in the pooled context (none yet: as a job that holds its
+        core to the deadline); False = as a job that holds its core to the deadline.
     hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
         own observed hazard; False (default) = flat to the deadline (an arm whose longest
         run was censored at an incumbent's fast time reads as never solving after it).
@@ -87,6 +100,7 @@ class AdaptiveConfig:
     explore_weight: float = 0.25
     hazard_tail: bool = False
     restarts: bool = True
+    query_fallback: bool = True
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -184,7 +198,16 @@ class AdaptivePolicy(PolicyBase):
         self.query_aware = self.config.query_aware
         self._queries: dict[str, int] = {}
         self._last_run: dict[str, dict[str, int]] = {}
+        # per pooled context, the latest roadmap-query misses' durations [ms]; a tuple
+        # replaced whole (the races' refills read it beside the decisions' thread)
+        self._misses: dict[str, tuple[float, ...]] = {}
         self.last_decision: dict[str, object] = {}
+
+    def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
+        for o in outcomes:
+            if o.job.kind == "roadmap_query" and o.status == "failed":
+                old = self._misses.get(req.pooled_context, ())
+                self._misses[req.pooled_context] = (*old[-(MISS_WINDOW - 1) :], o.duration_ms)
 
     # -- the decision ----------------------------------------------------------------------
     def allocate(
@@ -240,6 +263,9 @@ class AdaptivePolicy(PolicyBase):
             draws=len(look.weights),
             contexts={c: round(w, 3) for c, w in self._contexts(req, stats)},
         )
+        miss = self._miss_ms(req)
+        if miss is not None and req.roadmap_arm:
+            decision["query_miss_ms"] = round(miss, 3)
         if cfg.restarts:
             cutoffs = self._cutoffs(req, stats)
             if cutoffs:
@@ -319,7 +345,7 @@ class AdaptivePolicy(PolicyBase):
         ctxs = self._contexts(req, stats)
         nested = bool(req.fallbacks) and not req.regimes
         cfg = self.config
-        return outlook(
+        look = outlook(
             stats,
             keys,
             ctxs,
@@ -330,6 +356,18 @@ class AdaptivePolicy(PolicyBase):
             cfg.explore_weight,
             cfg.hazard_tail,
         )
+        miss = self._miss_ms(req)
+        if miss is None or cands[-1].kind != "roadmap_query":
+            return look
+        solves = [i for i, j in enumerate(cands) if j.kind == "solve"]
+        return with_fallback(look, len(cands) - 1, solves, miss)
+
+    def _miss_ms(self, req: AllocationRequest) -> float | None:
+        """When a roadmap query's core is refilled after a miss [ms] (query_fallback)."""
+        misses = self._misses.get(req.pooled_context, ())
+        if not (self.config.query_fallback and misses):
+            return None
+        return float(np.quantile(misses, 0.75))
 
     def _contexts(
         self, req: AllocationRequest, stats: TimeToSolutionStats

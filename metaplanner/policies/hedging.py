@@ -67,6 +67,28 @@ class Outlook:
         return 1.0 - p_none[:, -1], p_none[:, :-1] @ widths
 
 
+def with_fallback(look: Outlook, query: int, solves: Sequence[int], miss_ms: float) -> Outlook:
+    """The roadmap query's curves as the curves of its core. A query that misses ends early
+    (`miss_ms`, typically a few ms) and the races give its core the next job at once (race
+    step 7, the refill): in the draws, the solve arm of the shortest expected time starts
+    there. So S'(t) = S_Q(t) - m (1 - S_b(t - miss_ms)) with m = S_Q(T), the draw's miss
+    probability. Scored as a job that holds its core to the deadline, a map that answers 7
+    queries in 10 within 2 ms but misses the rest lost the core to a second solve run on the
+    expected race time: its flat tail counted as a core idle to the deadline."""
+    if not solves or not math.isfinite(miss_ms):
+        return look
+    singles = np.zeros((len(solves), len(look.keys)), dtype=int)
+    singles[np.arange(len(solves)), list(solves)] = 1
+    b = solves[int(np.argmin(look.score(singles)[1]))]
+    s = np.exp(look.log_s)
+    s_q, s_b = s[:, query, :], s[:, b, :]
+    miss = s_q[:, -1:]
+    later = np.asarray([np.interp(look.grid - miss_ms, look.grid, row, left=1.0) for row in s_b])
+    log_s = look.log_s.copy()
+    log_s[:, query, :] = np.log(np.maximum(s_q - miss * (1.0 - later), _S_FLOOR))
+    return Outlook(look.keys, look.grid, log_s, look.weights)
+
+
 def time_grid(deadline_ms: float) -> np.ndarray:
     """0, then geometric from GRID_FIRST x deadline to the deadline."""
     return np.concatenate(

@@ -19,7 +19,8 @@ from metaplanner.policies import (
     RrtPrmPolicy,
     record_race,
 )
-from metaplanner.policies.hedging import outlook
+from metaplanner.policies.allocation import make_policy
+from metaplanner.policies.hedging import outlook, with_fallback
 from metaplanner.policies.statistics import StatsConfig, TimeToSolutionStats
 
 T = 100.0
@@ -102,6 +103,58 @@ def test_greedy_matches_exact_search_on_many_cores():
         greedy.last_decision["predicted_p_deadline"]
     )
     assert Counter(names(exact.allocate(req, stats, rng)))["A"] >= 3  # broad is likelier
+
+
+def missing_map_races(pol, seed: int = 7) -> tuple[AllocationRequest, TimeToSolutionStats]:
+    """60 races of solve arm B (median 8 ms, a heavy tail) beside a ready map's query that
+    answers 2 in 10 within about 1 ms and misses the rest after about 1.5 ms."""
+    rng = np.random.default_rng(seed)
+    stats = TimeToSolutionStats()
+    req = AllocationRequest(2, T, ("B",), "c", "PRM-vis", True)
+    query = Job("roadmap_query", "PRM-vis")
+    for i in range(60):
+        solve = JobOutcome(Job("solve", "B"), float(rng.lognormal(math.log(8.0), 0.8)), "solved")
+        if i % 10 < 2:
+            outcomes = [JobOutcome(query, float(rng.lognormal(0.0, 0.3)), "solved")]
+        else:
+            miss = float(rng.lognormal(math.log(1.5), 0.2))
+            outcomes = [solve, JobOutcome(query, miss, "failed")]
+        record_race(stats, req, outcomes)
+        pol.observe(req, outcomes)
+    return req, stats
+
+
+def test_a_query_that_misses_fast_is_scored_with_the_solve_its_core_gets_next():
+    """Scored as holding its core to the deadline, a map that misses 8 queries in 10 loses
+    the core to a second run of B; its misses end in 1.5 ms and the refill starts B there
+    (race step 7), so with the fallback the query is raced beside B, for a shorter race."""
+
+    def allocations(spec: str) -> tuple[Counter, float]:
+        pol = make_policy(spec)  # through the --policy name a user gives
+        req, stats = missing_map_races(pol)
+        rng = np.random.default_rng(3)
+        got = Counter(names(pol.allocate(req, stats, rng)) for _ in range(40))
+        return got, float(pol.last_decision["expected_ms"])
+
+    fallback, t_fallback = allocations("adaptive:explore_every=0")
+    held, t_held = allocations("adaptive:explore_every=0,query_fallback=false")
+    assert fallback == {("B", "roadmap_query(PRM-vis)"): 40}
+    assert held == {("B", "B"): 40}
+    assert t_fallback < t_held
+
+
+def test_the_fallback_changes_a_query_curve_only_after_its_misses_end():
+    pol = make_policy("adaptive")
+    _, stats = missing_map_races(pol)
+    look = outlook(stats, ["B", "PRM-vis/query"], [("c", 1.0)], T, 16, np.random.default_rng(1))
+    after = with_fallback(look, 1, [0], 1.5)
+    s, s2 = np.exp(look.log_s[:, 1]), np.exp(after.log_s[:, 1])
+    early = look.grid < 1.5
+    np.testing.assert_allclose(s2[:, early], s[:, early])
+    assert (s2 <= s + 1e-12).all() and (s2 >= 0).all()
+    assert (s2[:, -1] < 0.5 * s[:, -1]).all()  # the misses mostly solve by the deadline too
+    np.testing.assert_array_equal(after.log_s[:, 0], look.log_s[:, 0])  # B as it was
+    assert with_fallback(look, 1, [0], math.inf) is look
 
 
 def test_refill_gives_the_core_the_next_best_job():
