@@ -10,7 +10,9 @@ updates). Calibration: each race's predicted P(path within the deadline) (the po
 equation 2 on the point estimates for a policy that does not predict, race/decisions.py)
 against whether it was solved within the deadline: `predicted_p_deadline` and
 `measured_p_deadline` (means over the queries), `brier` (mean squared gap) and
-`calibration_error` (mean absolute gap over deciles of the prediction, weighted by count)."""
+`calibration_error` (mean absolute gap over deciles of the prediction, weighted by count).
+Each entry's `p95_ratios`: the first policy's p95 over each other's (the baseline's
+included), with a paired-bootstrap interval over the queries (`low`, `high` at `level`)."""
 
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from metaplanner import app
-from metaplanner.bench.stats import Summary, sample_stats
+from metaplanner.bench.stats import Summary, charged_ms, paired_ratio_interval, sample_stats
 from metaplanner.bench.streams import Step, make_stream, regime_scenes
 from metaplanner.bench.tables import fmt_num
 from metaplanner.model.scenario import Scenario
@@ -48,6 +50,8 @@ DEFAULT_POLICIES = (
     "fixed:BiRRT-cla",
 )
 BASELINE = "ompl-rrtconnect"
+#: The level of the paired-bootstrap interval of each p95 ratio.
+RATIO_LEVEL = 0.9
 
 
 @dataclass(frozen=True)
@@ -317,12 +321,41 @@ def race_bench(
             entry["single_arm_ms"] = single_arm_times(
                 sc, arms, [(st.start, st.goal) for st in stream], deadline_ms, seed
             )
+        entry["p95_ratios"] = p95_ratios(entry, extras, deadline_ms, seed)
         out["scenarios"].append(entry)
 
     out["cancel_latency_ms"] = sample_stats(cancels)
     out["overhead_ms"] = sample_stats(overheads)
     out["_extras"] = extras
     return out
+
+
+def p95_ratios(
+    entry: dict[str, Any], extras: dict[str, Any], deadline_ms: float, seed: int
+) -> dict[str, Any]:
+    """The first policy's p95 against each other's on the same queries, with its
+    RATIO_LEVEL paired-bootstrap interval (bench/stats.py): a ratio whose interval holds 1
+    is one this run cannot decide."""
+    rows = entry["policies"]
+    charged = [
+        [
+            max(charged_ms(t or 0.0, t is not None, deadline_ms), 1e-6)
+            for t in extras[f"{entry['scenario']}/{entry['stream']}/{p['policy']}"]["times"]
+        ]
+        for p in rows
+    ]
+    against = []
+    for p, times in zip(rows[1:], charged[1:], strict=True):
+        ratio, low, high = paired_ratio_interval(charged[0], times, 95.0, RATIO_LEVEL, seed=seed)
+        against.append(
+            {
+                "policy": p["policy"],
+                "ratio": round(ratio, 3),
+                "low": round(low, 3),
+                "high": round(high, 3),
+            }
+        )
+    return {"of": rows[0]["policy"], "level": RATIO_LEVEL, "against": against}
 
 
 def format_report(result: dict[str, Any]) -> str:
@@ -383,6 +416,16 @@ def format_report(result: dict[str, Any]) -> str:
                 lines.append(
                     f"{'':<18} runs cut at their arm's restart cutoff: {p['cutoff_restarts']}"
                 )
+        ratios = entry.get("p95_ratios")
+        if ratios and ratios["against"]:
+            lines.append(
+                f"p95 of {ratios['of']} / each other's, {ratios['level']:.0%} paired bootstrap "
+                "over the queries: "
+                + ", ".join(
+                    f"{r['policy']} {r['ratio']:.2f} [{r['low']:.2f}, {r['high']:.2f}]"
+                    for r in ratios["against"]
+                )
+            )
         rss = [p["rss_peak_mb"] for p in entry["policies"] if "rss_peak_mb" in p]
         if rss:
             worst = max(

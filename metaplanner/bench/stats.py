@@ -16,6 +16,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 #: The duration keys of a benchmark row, in table order.
 DURATION_KEYS = ("min", "max", "std", "mean", "median", "p95")
 
@@ -90,6 +92,34 @@ class Summary:
             f"p50 {self.median:.2f} p95 {self.p95:.2f} ms "
             f"(solved {self.solved}/{self.runs}, unsolved at {self.budget_ms:g} ms)"
         )
+
+
+def paired_ratio_interval(
+    a: Sequence[float],
+    b: Sequence[float],
+    q: float = 95.0,
+    level: float = 0.9,
+    draws: int = 2000,
+    seed: int = 0,
+) -> tuple[float, float, float]:
+    """The ratio of the q-th percentiles of a and b, and its `level` bootstrap percentile
+    interval, resampling the same run indices for both (a and b are two policies' charged
+    times on the same queries, in order): (ratio, low, high). Why: the p95 of 100 queries is
+    set by its five slowest, and a ratio of two such figures moved by a third between two
+    runs of the same command; the interval says which comparisons the run can decide."""
+    x, y = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if x.shape != y.shape or x.ndim != 1 or len(x) == 0:
+        raise ValueError(
+            f"paired samples must be two equal non-empty lists, got {x.shape}, {y.shape}"
+        )
+    if not (np.isfinite(x).all() and np.isfinite(y).all() and (x > 0).all() and (y > 0).all()):
+        raise ValueError("paired samples must be finite and > 0")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level}")
+    idx = np.random.default_rng(seed).integers(len(x), size=(draws, len(x)))
+    ratios = np.percentile(x[idx], q, axis=1) / np.percentile(y[idx], q, axis=1)
+    lo, hi = np.percentile(ratios, [50 * (1 - level), 50 * (1 + level)])
+    return float(np.percentile(x, q) / np.percentile(y, q)), float(lo), float(hi)
 
 
 def sample_stats(values: Sequence[float], qs: Sequence[float] = (50, 95)) -> dict[str, Any]:

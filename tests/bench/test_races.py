@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from metaplanner.bench.races import QueryRecord, summarize_policy
 from metaplanner.cli.main import main
 
@@ -34,6 +36,14 @@ def test_the_command_races_a_policy_and_the_baseline(tmp_path, capsys):
         assert p["mean_ms"] <= p["max_ms"]
     assert set(doc["cancel_latency_ms"]) == {"p50", "p95"}
     assert not any(k.startswith("_") for k in doc)
+    ratios = entry["p95_ratios"]  # the first policy's p95 against the baseline's, same queries
+    assert ratios["of"] == "fixed:RRT-vis" and ratios["level"] == 0.9
+    (base,) = ratios["against"]
+    p95 = [p["p95_ms"] for p in entry["policies"]]
+    assert base["policy"] == "ompl-rrtconnect"
+    assert base["ratio"] == pytest.approx(p95[0] / p95[1], rel=1e-2)
+    assert base["low"] <= base["ratio"] <= base["high"]
+    assert "paired bootstrap over the queries: ompl-rrtconnect" in text
 
 
 def test_an_unsolved_query_counts_as_the_deadline():

@@ -5,7 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from metaplanner.bench.stats import Summary, charged_ms, length_stats, percentile, sample_stats
+from metaplanner.bench.stats import (
+    Summary,
+    charged_ms,
+    length_stats,
+    paired_ratio_interval,
+    percentile,
+    sample_stats,
+)
 
 
 def test_an_unsolved_run_counts_as_the_budget_in_every_figure():
@@ -49,3 +56,23 @@ def test_plain_samples_and_lengths():
     assert sample_stats([1.0, 2.0, 3.0], (50, 99)) == {"p50": 2.0, "p99": 2.98}
     assert length_stats([]) == {"min": None, "max": None, "std": None, "mean": None}
     assert length_stats([2.0, 4.0])["mean"] == 3.0
+
+
+def test_a_paired_ratio_interval_resamples_the_same_queries_for_both():
+    rng = np.random.default_rng(0)
+    b = rng.lognormal(1.0, 0.7, 100)
+    assert paired_ratio_interval(2.0 * b, b) == pytest.approx((2.0, 2.0, 2.0))
+    assert paired_ratio_interval(b, b) == pytest.approx((1.0, 1.0, 1.0))
+    a = rng.lognormal(1.0, 0.7, 100)
+    ratio, low, high = paired_ratio_interval(a, b, seed=3)
+    assert ratio == pytest.approx(np.percentile(a, 95) / np.percentile(b, 95))
+    assert low < ratio < high and high / low > 1.1  # two draws of one law: undecided
+    assert low < 1.0 < high
+    assert paired_ratio_interval(a, b, seed=3) == (ratio, low, high)  # seeded
+    wide = paired_ratio_interval(a[:20], b[:20], seed=3)
+    assert wide[2] - wide[1] > high - low  # fewer queries, less to decide on
+    for x, y in (([1.0, 2.0], [1.0]), ([], []), ([1.0, float("nan")], [1.0, 1.0]), ([0.0], [1.0])):
+        with pytest.raises(ValueError):
+            paired_ratio_interval(x, y)
+    with pytest.raises(ValueError, match="level"):
+        paired_ratio_interval([1.0], [1.0], level=1.0)
