@@ -335,7 +335,8 @@ def p95_ratios(
 ) -> dict[str, Any]:
     """The first policy's p95 against each other's on the same queries, with its
     RATIO_LEVEL paired-bootstrap interval (bench/stats.py): a ratio whose interval holds 1
-    is one this run cannot decide."""
+    is one this run cannot decide. It resamples the queries, not a policy's own randomness
+    (a learner's early races), which can move a ratio more between seeds."""
     rows = entry["policies"]
     charged = [
         [
