@@ -173,8 +173,8 @@ ROADMAP_GROW_SAMPLES = 64
 #: Background growth stops at this many vertices: beyond it queries get slower (neighbour
 #: search, graph search) faster than they get more reliable on the paper's scenes.
 ROADMAP_MAX_VERTICES = 3_000
-#: Queries a ready roadmap is expected to serve while its scene has not changed yet (no
-#: change seen to average over): a daemon serving one scene runs for thousands of queries.
+#: Queries a built roadmap is expected to serve (race/roadmap_outlook.py): it outlives scene
+#: changes, and a daemon runs for thousands of queries.
 ROADMAP_HORIZON_QUERIES = 256
 #: Weight of the newest period in the roadmap outlook's moving averages (growth that readied
 #: the map, queries per scene version; race/roadmap_outlook.py).

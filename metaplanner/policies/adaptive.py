@@ -183,8 +183,7 @@ class AdaptivePolicy(PolicyBase):
     P_minus on one core fewer and P_ready the best P on one core fewer plus a roadmap query,
     one core grows the roadmap iff P_full - P_minus <= grow_loss, or
     roadmap_payoff * (P_ready - P_full) >= P_full - P_minus; and, when the request says how
-    much growth the map still needs and how many queries it would then serve before the scene
-    changes, iff the time the ready map saves over those queries is at least the time the
+    much growth the map still needs and how many queries it would then serve, iff the time the ready map saves over those queries is at least the time the
     growth costs the races until then (`_growth_pays`; with deadlines far beyond the arms'
     times every P is about 1 and the P rule alone grew the map in every race).
     `last_decision` (plain data) holds the jobs, `predicted_p_deadline`, `expected_ms`.
@@ -500,9 +499,9 @@ def _growth_pays(
 ) -> bool:
     """Whether a core's growth saves more time than it costs (race/roadmap_outlook.py): the
     map needs R = remaining / t_minus more races of growth (each grows about as long as it
-    lasts), each answering t_minus - t_full later; then it serves the L - R queries left
-    before the scene changes, each t_full - t_ready sooner. Without the outlook: yes."""
-    remaining, left = req.roadmap_remaining_ms, req.scene_queries_left
+    lasts), each answering t_minus - t_full later; then it serves the L - R queries left of
+    the L it is expected to serve, each t_full - t_ready sooner. Without the outlook: yes."""
+    remaining, left = req.roadmap_remaining_ms, req.map_queries_left
     if remaining is None or left is None:
         return True
     races = remaining / max(t_minus, 1e-3)

@@ -83,7 +83,7 @@ class AllocationRequest:
         each of them too, and the estimates shrink toward them while `context` holds little
         evidence (see estimation_contexts).
     roadmap_remaining_ms: growth [ms] the roadmap still needs until it is ready, and
-    scene_queries_left: queries it would serve before the scene next changes (both from
+    map_queries_left: queries it would serve once ready (both from
         race/roadmap_outlook.py, for a roadmap that is not ready); None: not known, a policy
         decides without them.
     roadmap_wants_growth: the ready roadmap awaits its repair after a scene change or is below
@@ -100,7 +100,7 @@ class AllocationRequest:
     regimes: tuple[tuple[str, float], ...] = ()
     fallbacks: tuple[str, ...] = ()
     roadmap_remaining_ms: float | None = None
-    scene_queries_left: float | None = None
+    map_queries_left: float | None = None
     roadmap_wants_growth: bool = False
 
     def __post_init__(self) -> None:
@@ -118,7 +118,7 @@ class AllocationRequest:
         object.__setattr__(self, "fallbacks", tuple(str(c) for c in self.fallbacks))
         if self.context in self.fallbacks or len(set(self.fallbacks)) != len(self.fallbacks):
             raise ValueError("fallbacks must be distinct from each other and the context")
-        for n in ("roadmap_remaining_ms", "scene_queries_left"):
+        for n in ("roadmap_remaining_ms", "map_queries_left"):
             v = getattr(self, n)
             if v is not None and not (math.isfinite(v) and v >= 0):
                 raise ValueError(f"{n} must be finite and >= 0 (or None), got {v!r}")

@@ -184,7 +184,6 @@ class Background:
         self.scene_version = version
         if self.arm:
             self.info = {**self.info, "repairing": True}  # until a report of this version
-            self.outlook.scene_changed()
 
     def scene_applied(self, msg: wire.SceneApplied) -> None:
         """The map's worker applied a scene update: its version and the vertices and edges

@@ -301,7 +301,7 @@ class Decisions:
 
 def _sans_outlook(req: AllocationRequest) -> AllocationRequest:
     """A request as `Decisions._kin` compares it: everything but the roadmap's outlook."""
-    return dataclasses.replace(req, roadmap_remaining_ms=None, scene_queries_left=None)
+    return dataclasses.replace(req, roadmap_remaining_ms=None, map_queries_left=None)
 
 
 def _own_info(policy: PolicyBase) -> dict[str, Any] | None:

@@ -352,7 +352,6 @@ class Races:
         slots = self._cores_for_next()
         roadmap = self._bg.arm if ROADMAP_SLOT in slots else None
         ready = self._bg.ready and roadmap is not None
-        self._bg.outlook.query()
         # what growth would still cost and serve, for a policy deciding whether to grow
         outlook = self._bg.outlook.request() if roadmap and not ready else (None, None)
         key = (len(slots), float(req.deadline_ms), roadmap, ready, context, fallbacks, *outlook)
@@ -449,7 +448,7 @@ class Races:
             ready,
             fallbacks=fallbacks,
             roadmap_remaining_ms=remaining_ms,
-            scene_queries_left=queries_left,
+            map_queries_left=queries_left,
         )
         key = (cores, deadline_ms, roadmap, ready, context, fallbacks, remaining_ms, queries_left)
         self._requests[key] = alloc

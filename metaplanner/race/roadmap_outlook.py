@@ -2,19 +2,17 @@
 
 A race that gives a core to roadmap growth answers its own query on one core fewer; that pays
 only if the map becomes ready soon enough to save more on the queries it then serves than
-the growth costs until then. On a scene that changes every few queries (a door's pillar moving
-between regimes) a map that needs a quarter of a second of growth is never ready in time, and
-every race that grew it was slower for nothing (race-bench: 70 of 100 races on scara-door's
-switching stream raced one arm beside growth, the map never ready). Two figures, measured:
+the growth costs until then. Two figures:
 
-- growth still needed [ms]: the growth workers' time that built the map before (a moving
-  average) minus what the current build has had; never measured: one growth job's budget;
-  once a build outlasts its estimate, as much again as it has had.
-- queries before the scene next changes: the moving average of queries per scene version
-  minus those of the current version; before any change, a long horizon.
-
-Only a build makes a map unready: after a scene change a built map answers at once from
-what the change did not touch while its repair goes on (race/background.py).
+- growth still needed [ms], measured: the growth workers' time that built the map before (a
+  moving average) minus what the current build has had; never measured: one growth job's
+  budget; once a build outlasts its estimate, as much again as it has had.
+- queries the built map will serve: a long horizon (ROADMAP_HORIZON_QUERIES). A built map
+  outlives scene changes: it answers at once from what a change did not touch while its
+  repair goes on (race/background.py), and a build's progress is kept through a change too.
+  This was "queries before the scene next changes" while a change unreadied the map; kept
+  after that stopped, it weighed a build against the 10 queries of a race-bench switching
+  regime though the built map serves on past them.
 
 The policy (policies/adaptive.py) turns them into races of growth and weighs the time lost
 against the time a ready map saves. Both go out rounded to powers of two, so a policy's
@@ -36,8 +34,6 @@ class RoadmapOutlook:
         self._chunk_ms, self._horizon = chunk_ms, horizon
         self._took: float | None = None  # what a build took (moving average)
         self._spent: float | None = 0.0  # the current build's growth so far; None: built
-        self._version_queries = 0
-        self._per_version: float | None = None
 
     # -- what happens ----------------------------------------------------------------------
     def reported(self, growth_ms: float, ready: bool) -> None:
@@ -50,15 +46,8 @@ class RoadmapOutlook:
             self._took = _average(self._took, self._spent)
             self._spent = None
 
-    def scene_changed(self) -> None:
-        self._per_version = _average(self._per_version, self._version_queries)
-        self._version_queries = 0
-
     def worker_lost(self) -> None:
         self._spent = 0.0
-
-    def query(self) -> None:
-        self._version_queries += 1
 
     # -- what it foresees ------------------------------------------------------------------
     def remaining_ms(self) -> float:
@@ -70,10 +59,8 @@ class RoadmapOutlook:
         return max(spent, self._chunk_ms)
 
     def queries_left(self) -> float:
-        mean, now = self._per_version, self._version_queries
-        if mean is None:
-            return float(self._horizon)
-        return mean - now if now < mean else float(max(now, 1))
+        """Queries the built map will serve (see the module docstring)."""
+        return float(self._horizon)
 
     def request(self) -> tuple[float, float]:
         """(growth still needed rounded up, queries left rounded down), powers of two."""

@@ -295,7 +295,7 @@ def test_adaptive_grows_the_roadmap_only_when_it_will_be_ready_in_time_to_pay():
     def grows(remaining: float | None, left: float | None) -> int:
         req = AllocationRequest(
             2, 1000.0, ("A",), "c", "PRM-vis", False,
-            roadmap_remaining_ms=remaining, scene_queries_left=left,
+            roadmap_remaining_ms=remaining, map_queries_left=left,
         )  # fmt: skip
         return sum(
             "roadmap_grow(PRM-vis)" in names(pol.allocate(req, stats, rng)) for _ in range(20)
@@ -306,14 +306,14 @@ def test_adaptive_grows_the_roadmap_only_when_it_will_be_ready_in_time_to_pay():
     assert grows(400.0, 8.0) == 0
     blind = AdaptivePolicy(AdaptiveConfig(explore_every=0, grow_outlook=False))
     req = AllocationRequest(
-        2, 1000.0, ("A",), "c", "PRM-vis", False, roadmap_remaining_ms=400.0, scene_queries_left=8.0
+        2, 1000.0, ("A",), "c", "PRM-vis", False, roadmap_remaining_ms=400.0, map_queries_left=8.0
     )
     assert "roadmap_grow(PRM-vis)" in names(blind.allocate(req, stats, rng))
     assert grows(0.0, 1.0) == 20  # ready at once: even one query pays
     assert pol.last_decision["roadmap_grow"] is True
     assert pol.last_decision["races_to_ready"] == 0
-    with pytest.raises(ValueError, match="scene_queries_left"):
-        AllocationRequest(2, 10.0, ("A",), "c", "PRM-vis", scene_queries_left=float("nan"))
+    with pytest.raises(ValueError, match="map_queries_left"):
+        AllocationRequest(2, 10.0, ("A",), "c", "PRM-vis", map_queries_left=float("nan"))
 
 
 def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant():

@@ -68,26 +68,23 @@ def _grown(version: int, ms: float, ready: bool) -> wire.Result:
     )
 
 
-def test_the_outlook_measures_the_growth_that_built_the_map_and_the_queries_per_scene():
+def test_the_outlook_measures_the_growth_that_built_the_map_and_serves_past_scene_changes():
     bg = _background()
     out = bg.outlook
     assert out.remaining_ms() == 50.0  # a build never measured: one growth job's budget
-    assert out.queries_left() == 256  # no scene change seen yet
+    assert out.queries_left() == 256
+    bg.scene_changed(1)  # a change during the build keeps its progress and its horizon
+    assert out.queries_left() == 256
     bg.report(_grown(0, 120.0, ready=False))
     assert out.remaining_ms() == 120.0  # it outlasted its estimate: as much again
     bg.report(_grown(0, 80.0, ready=True))
     assert out.remaining_ms() == 0.0
-    for _ in range(10):
-        out.query()
-    bg.scene_changed(1)
+    bg.scene_changed(2)
     assert bg.ready and out.remaining_ms() == 0.0  # a scene change does not unbuild it
-    assert out.queries_left() == 10  # ten queries per scene version so far
-    out.query()
-    out.query()
-    assert out.queries_left() == 8
+    assert out.queries_left() == 256  # nor end what the built map serves
     assert bg.snapshot()["roadmap_outlook"] == {
         "remaining_ms": 0.0,
-        "queries_left": 8.0,
+        "queries_left": 256.0,
         "building": False,
         "took_ms": 200.0,
     }
@@ -95,7 +92,7 @@ def test_the_outlook_measures_the_growth_that_built_the_map_and_the_queries_per_
     assert not bg.ready and out.remaining_ms() == 200.0
     bg.report(_grown(1, 50.0, ready=False))
     assert out.remaining_ms() == 150.0
-    assert out.request() == (256.0, 8.0)  # rounded up and down to powers of two
+    assert out.request() == (256.0, 256.0)  # rounded up and down to powers of two
 
 
 def test_missed_queries_on_a_small_whole_map_raise_its_target_size_and_it_wants_growth():

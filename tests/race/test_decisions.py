@@ -116,7 +116,7 @@ def test_a_request_differing_only_in_the_roadmap_outlook_takes_its_kins_decision
         d.decide(slow, base, rng)
         assert len(slow.calls) == 1
         for left in (4.0, 2.0, 1.0):
-            kin = dataclasses.replace(base, scene_queries_left=left, roadmap_remaining_ms=0.0)
+            kin = dataclasses.replace(base, map_queries_left=left, roadmap_remaining_ms=0.0)
             assert d.decide(slow, kin, rng) == [Job("solve", "A"), Job("solve", "C")]
         assert len(slow.calls) == 1  # nothing decided inline
         d.record(slow, base, _outcomes())
