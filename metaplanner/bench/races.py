@@ -52,6 +52,8 @@ DEFAULT_POLICIES = (
 BASELINE = "ompl-rrtconnect"
 #: The level of the paired-bootstrap interval of each p95 ratio.
 RATIO_LEVEL = 0.9
+#: How long --warm-roadmap waits for a policy's background roadmap to be built [s].
+WARM_ROADMAP_TIMEOUT_S = 120.0
 
 
 @dataclass(frozen=True)
@@ -148,6 +150,7 @@ def run_policy(
     arms: tuple[str, ...] | None = None,
     roadmap_params: dict[str, Any] | None = None,
     tune_prm: bool = True,
+    warm_roadmap: bool = False,
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     cfg = SupervisorConfig(
         sc.source,
@@ -163,6 +166,8 @@ def run_policy(
     predicted: dict[str, float | None] = {}
     sup.start(wait_ready=180)
     try:
+        if warm_roadmap:
+            _wait_for_roadmap(sup, WARM_ROADMAP_TIMEOUT_S)
         records = []
         for i, step in enumerate(stream):
             if step.mutations:
@@ -203,6 +208,16 @@ def run_policy(
         return summary, extra
     finally:
         sup.close()
+
+
+def _wait_for_roadmap(sup: Any, timeout_s: float) -> None:
+    """Until the background roadmap is built: no race runs, so its worker grows it in idle
+    time. A map not built by timeout_s is an error, not a silent cold start."""
+    until = time.monotonic() + timeout_s
+    while not sup.snapshot()["roadmap"].get("ready"):
+        if time.monotonic() > until:
+            raise TimeoutError(f"the background roadmap was not built within {timeout_s:g} s")
+        time.sleep(0.02)
 
 
 def run_baseline(
@@ -265,6 +280,7 @@ def race_bench(
     arms: tuple[str, ...] | None = None,
     roadmap_params: dict[str, Any] | None = None,
     tuner: tuple[bool, ...] = (True,),
+    warm_roadmap: bool = False,
 ) -> dict[str, Any]:
     """Every policy on each scenario's query streams, then the baseline (and, with
     single_arms, each fixed policy's arm alone for equation 2). on_progress gets a line as
@@ -272,7 +288,8 @@ def race_bench(
     the supervisor's infeasible answers on, off (labelled "(no grid)"), or both. arms: the
     supervisor's portfolio (None: its default). roadmap_params: the background roadmap's
     starting parameters; tuner: each policy with the PRM tuner on, off ("(no tuner)"), or
-    both."""
+    both. warm_roadmap: each policy's stream starts once its background roadmap is built
+    (in idle time) instead of on a cold map."""
 
     def progress(line: str) -> None:
         if on_progress is not None:
@@ -286,6 +303,7 @@ def race_bench(
         "workers": workers,
         "arms": list(arms or SupervisorConfig.arms),
         "roadmap_params": dict(roadmap_params or {}),
+        "warm_roadmap": warm_roadmap,
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "scenarios": [],
     }
@@ -301,7 +319,17 @@ def race_bench(
             label = policy_label(policy, reach, tune)
             progress(f"{tag}: {label} ({queries} queries)")
             summary, extra = run_policy(
-                sc, policy, stream, deadline_ms, workers, seed, reach, arms, roadmap_params, tune
+                sc,
+                policy,
+                stream,
+                deadline_ms,
+                workers,
+                seed,
+                reach,
+                arms,
+                roadmap_params,
+                tune,
+                warm_roadmap,
             )
             cancels += extra["cancel_latency_ms"]
             overheads += extra["overhead_ms"]

@@ -305,6 +305,7 @@ def cmd_race_bench(args: argparse.Namespace) -> int:
         reachability={"on": (True,), "off": (False,), "both": (True, False)}[args.reachability],
         roadmap_params=roadmap_params,
         tuner={"on": (True,), "off": (False,), "both": (True, False)}[args.tuner],
+        warm_roadmap=args.warm_roadmap,
     )
     print(format_report(result))
     if args.json:
@@ -365,6 +366,13 @@ def add_race_bench(sub: Sub) -> None:
         help="the PRM tuner as served (on), off, or each policy both ways on the same "
         'queries (labelled "(no tuner)"): what the tuner changes in the roadmap queries\' '
         "connections",
+    )
+    p.add_argument(
+        "--warm-roadmap",
+        action="store_true",
+        help="before each policy's first query, wait until its background roadmap is built "
+        "(in idle time, as a daemon that has served a while): the stream then measures the "
+        "map's queries and the PRM tuner from the first query, not the race-time build",
     )
     p.add_argument("--json", help="write the figures as JSON")
     p.add_argument("--plot", help="draw P(path within t) per policy beside equation 2 (PNG)")

@@ -106,14 +106,16 @@ def test_a_sparse_roadmap_with_and_without_the_tuner_on_the_same_queries(tmp_pat
     policy with the PRM tuner and without: the tuned row retunes (its map's parameters move
     off the start), the untuned one keeps them, and both report what their maps connected."""
     out = tmp_path / "race.json"
-    argv = ["race-bench", "planar-2link-spheres", "--policy", "rrt+prm", "--queries", "60"]
+    argv = ["race-bench", "planar-2link-spheres", "--policy", "rrt+prm", "--queries", "30"]
     argv += ["--stream", "random", "--deadline-ms", "2000", "--seed", "1", "--tuner", "both"]
+    argv += ["--warm-roadmap"]  # each map built before its first query: raced from the start
     argv += ["--roadmap-param", "max_conn_dist=3", "--roadmap-param", "query_conn_numb=1"]
     assert main([*argv, "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "rrt+prm (no tuner) (60 queries)" in text and "(no tuner), " in text
+    assert "rrt+prm (no tuner) (30 queries)" in text and "(no tuner), " in text
     doc = json.loads(out.read_text())
     assert doc["roadmap_params"] == {"max_conn_dist": 3, "query_conn_numb": 1}
+    assert doc["warm_roadmap"] is True
     tuned, untuned, _ = doc["scenarios"][0]["policies"]
     assert (tuned["policy"], untuned["policy"]) == ("rrt+prm", "rrt+prm (no tuner)")
     assert untuned["prm_tuning"] == 0 and untuned["roadmap_queries"]["before_tuning"][1] > 0
