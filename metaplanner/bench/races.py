@@ -52,6 +52,9 @@ DEFAULT_POLICIES = (
 BASELINE = "ompl-rrtconnect"
 #: The level of the paired-bootstrap interval of each p95 ratio.
 RATIO_LEVEL = 0.9
+#: Run r of a policy (race-bench --runs) uses seed + RUN_SEED_STEP * r (the baseline's
+#: per-query seeds are seed + i, so the runs' seeds never meet for fewer queries than this).
+RUN_SEED_STEP = 100_003
 #: How long --warm-roadmap waits for a policy's background roadmap to be built [s].
 WARM_ROADMAP_TIMEOUT_S = 120.0
 
@@ -204,6 +207,7 @@ def run_policy(
             "overhead_ms": list(sup.overhead_ms),
             "times": [r.time_ms if r.status == Status.SOLVED.value else None for r in records],
             "stats": snap["stats"],
+            "records": records,
         }
         return summary, extra
     finally:
@@ -241,8 +245,53 @@ def run_baseline(
     summary = summarize_policy(BASELINE, records, deadline_ms)
     summary["censored"] = {}
     return summary, {
-        "times": [r.time_ms if r.status == Status.SOLVED.value else None for r in records]
+        "times": [r.time_ms if r.status == Status.SOLVED.value else None for r in records],
+        "records": records,
     }
+
+
+def pool_runs(
+    label: str, runs: list[tuple[dict[str, Any], dict[str, Any]]], deadline_ms: float
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """One row from a policy's runs on the same queries: its figures over every run's
+    queries, its counters summed, and each run's own p95 (`p95_by_run`)."""
+    summaries, extras = [s for s, _ in runs], [e for _, e in runs]
+    if len(runs) == 1:
+        return {**summaries[0], "p95_by_run": [summaries[0]["p95_ms"]]}, extras[0]
+    records = [r for e in extras for r in e["records"]]
+    out = summarize_policy(label, records, deadline_ms)
+    censored: dict[str, int] = {}
+    for s in summaries:
+        for arm, n in s.get("censored", {}).items():
+            censored[arm] = censored.get(arm, 0) + n
+    out["censored"] = censored
+    last = summaries[-1]
+    if "roadmap" in last:  # a supervisor's (the baseline has none of these)
+        out["rss_peak_mb"] = max(
+            (s["rss_peak_mb"] for s in summaries),
+            key=lambda r: (r["supervisor"] or 0) + sum(w or 0 for w in r["workers"]),
+        )
+        out["roadmap"], out["tuner"] = last["roadmap"], last["tuner"]
+        for k in ("prm_tuning", "cutoff_restarts"):
+            out[k] = sum(s[k] for s in summaries)
+        rq = [s["roadmap_queries"] for s in summaries]
+        out["roadmap_queries"] = {
+            **{
+                k: [sum(q[k][0] for q in rq), sum(q[k][1] for q in rq)]
+                for k in ("before_tuning", "after_tuning", "recent")
+            },
+            "paths_learned": sum(q["paths_learned"] for q in rq),
+        }
+    out["p95_by_run"] = [s["p95_ms"] for s in summaries]
+    extra: dict[str, Any] = {
+        "times": [t for e in extras for t in e["times"]],
+        "records": records,
+    }
+    if "cancel_latency_ms" in extras[-1]:
+        for k in ("cancel_latency_ms", "overhead_ms"):
+            extra[k] = [v for e in extras for v in e[k]]
+        extra["stats"] = extras[-1]["stats"]
+    return out, extra
 
 
 def check_policies(
@@ -281,6 +330,7 @@ def race_bench(
     roadmap_params: dict[str, Any] | None = None,
     tuner: tuple[bool, ...] = (True,),
     warm_roadmap: bool = False,
+    runs: int = 1,
 ) -> dict[str, Any]:
     """Every policy on each scenario's query streams, then the baseline (and, with
     single_arms, each fixed policy's arm alone for equation 2). on_progress gets a line as
@@ -289,7 +339,11 @@ def race_bench(
     supervisor's portfolio (None: its default). roadmap_params: the background roadmap's
     starting parameters; tuner: each policy with the PRM tuner on, off ("(no tuner)"), or
     both. warm_roadmap: each policy's stream starts once its background roadmap is built
-    (in idle time) instead of on a cold map."""
+    (in idle time) instead of on a cold map. runs: each policy (and the baseline) this many
+    times on the same queries, run r with seed + RUN_SEED_STEP * r (a fresh supervisor, a
+    fresh learner), pooled into one row (`pool_runs`)."""
+    if runs < 1:
+        raise ValueError(f"runs must be >= 1, got {runs!r}")
 
     def progress(line: str) -> None:
         if on_progress is not None:
@@ -304,6 +358,7 @@ def race_bench(
         "arms": list(arms or SupervisorConfig.arms),
         "roadmap_params": dict(roadmap_params or {}),
         "warm_roadmap": warm_roadmap,
+        "runs": runs,
         "started": time.strftime("%Y-%m-%dT%H:%M:%S"),
         "scenarios": [],
     }
@@ -317,26 +372,35 @@ def race_bench(
         tag = f"{sc.name}" if kind == "scenario" else f"{sc.name} --stream {kind}"
         for policy, reach, tune in itertools.product(policies, reachability, tuner):
             label = policy_label(policy, reach, tune)
-            progress(f"{tag}: {label} ({queries} queries)")
-            summary, extra = run_policy(
-                sc,
-                policy,
-                stream,
-                deadline_ms,
-                workers,
-                seed,
-                reach,
-                arms,
-                roadmap_params,
-                tune,
-                warm_roadmap,
-            )
+            parts = []
+            for r in range(runs):
+                progress(f"{tag}: {label} ({queries} queries{_run_tag(r, runs)})")
+                parts.append(
+                    run_policy(
+                        sc,
+                        policy,
+                        stream,
+                        deadline_ms,
+                        workers,
+                        seed + RUN_SEED_STEP * r,
+                        reach,
+                        arms,
+                        roadmap_params,
+                        tune,
+                        warm_roadmap,
+                    )
+                )
+            summary, extra = pool_runs(label, parts, deadline_ms)
             cancels += extra["cancel_latency_ms"]
             overheads += extra["overhead_ms"]
             entry["policies"].append(summary)
             extras[f"{sc.name}/{kind}/{summary['policy']}"] = extra
         progress(f"{tag}: baseline {BASELINE}")
-        summary, extra = run_baseline(sc, stream, deadline_ms, seed)
+        summary, extra = pool_runs(
+            BASELINE,
+            [run_baseline(sc, stream, deadline_ms, seed + RUN_SEED_STEP * r) for r in range(runs)],
+            deadline_ms,
+        )
         entry["policies"].append(summary)
         extras[f"{sc.name}/{kind}/{BASELINE}"] = extra
         if single_arms:
@@ -356,6 +420,10 @@ def race_bench(
     out["overhead_ms"] = sample_stats(overheads)
     out["_extras"] = extras
     return out
+
+
+def _run_tag(r: int, runs: int) -> str:
+    return f", run {r + 1} of {runs}" if runs > 1 else ""
 
 
 def p95_ratios(
@@ -395,7 +463,7 @@ def format_report(result: dict[str, Any]) -> str:
         lines += [
             "",
             f"{entry['scenario']}  stream {entry.get('stream', 'scenario')}  "
-            f"({result['queries']} queries, deadline "
+            f"({result['queries']} queries{_runs_text(result)}, deadline "
             f"{result['deadline_ms']:.0f} ms; an unsolved query counts as the deadline)",
             f"{'policy':<18} {'solved':>7} {'p50':>9} {'p95':>9} {'p99':>9} {'max':>9}"
             f" {'P pred':>6} {'P meas':>6} {'cal.err':>7}  wins / censored",
@@ -441,6 +509,9 @@ def format_report(result: dict[str, Any]) -> str:
                     f"{'':<18} roadmap queries connected: {b_ok}/{b_n} (no tuner), "
                     f"{r_ok}/{r_n} of the last {r_n}"
                 )
+            by_run = p.get("p95_by_run") or []
+            if len(by_run) > 1:
+                lines.append(f"{'':<18} p95 of each run: " + ", ".join(fmt_num(v) for v in by_run))
             if p.get("cutoff_restarts"):
                 lines.append(
                     f"{'':<18} runs cut at their arm's restart cutoff: {p['cutoff_restarts']}"
@@ -473,6 +544,11 @@ def format_report(result: dict[str, Any]) -> str:
         f"p50 {o['p50']} ms, p95 {o['p95']} ms",
     ]
     return "\n".join(lines)
+
+
+def _runs_text(result: dict[str, Any]) -> str:
+    runs = result.get("runs", 1)
+    return f" x {runs} runs, pooled" if runs > 1 else ""
 
 
 def write_json(result: dict[str, Any], path: Path) -> None:

@@ -287,6 +287,8 @@ def cmd_race_bench(args: argparse.Namespace) -> int:
     policies = tuple(args.policy) if args.policy else DEFAULT_POLICIES
     arms = parse_arms(args.arms)
     roadmap_params = param_overrides(args.roadmap_param, "--roadmap-param")
+    if args.runs < 1:
+        raise MetaplannerError(f"--runs must be at least 1, got {args.runs}")
     try:
         check_policies(policies, arms, args.workers, args.deadline_ms, roadmap_params)
     except ValueError as e:
@@ -306,6 +308,7 @@ def cmd_race_bench(args: argparse.Namespace) -> int:
         roadmap_params=roadmap_params,
         tuner={"on": (True,), "off": (False,), "both": (True, False)}[args.tuner],
         warm_roadmap=args.warm_roadmap,
+        runs=args.runs,
     )
     print(format_report(result))
     if args.json:
@@ -373,6 +376,14 @@ def add_race_bench(sub: Sub) -> None:
         help="before each policy's first query, wait until its background roadmap is built "
         "(in idle time, as a daemon that has served a while): the stream then measures the "
         "map's queries and the PRM tuner from the first query, not the race-time build",
+    )
+    p.add_argument(
+        "--runs",
+        type=int,
+        default=1,
+        help="each policy (and the baseline) this many times on the same queries, each run a "
+        "fresh supervisor with its own seed, pooled into one row with each run's p95 beside "
+        "it: a learner's early races move a p95 between runs more than the queries do",
     )
     p.add_argument("--json", help="write the figures as JSON")
     p.add_argument("--plot", help="draw P(path within t) per policy beside equation 2 (PNG)")

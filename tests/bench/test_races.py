@@ -7,7 +7,7 @@ import json
 
 import pytest
 
-from metaplanner.bench.races import QueryRecord, summarize_policy
+from metaplanner.bench.races import QueryRecord, pool_runs, summarize_policy
 from metaplanner.cli.main import main
 
 
@@ -123,3 +123,47 @@ def test_a_sparse_roadmap_with_and_without_the_tuner_on_the_same_queries(tmp_pat
     assert tuned["prm_tuning"] >= 1 and tuned["roadmap"]["params"] != untuned["roadmap"]["params"]
     assert main([*argv[:4], "--roadmap-param", "no_such=1", "--queries", "1"]) == 2
     assert "no_such" in capsys.readouterr().err
+
+
+def test_runs_pool_fresh_supervisors_on_the_same_queries(tmp_path, capsys):
+    """--runs: each policy and the baseline R times on the same queries, each run a fresh
+    supervisor with its own seed; a row pools the runs and lists each run's p95."""
+    out = tmp_path / "race.json"
+    argv = ["race-bench", "planar-2link-spheres", "--policy", "fixed:RRT-vis", "--queries", "2"]
+    argv += ["--stream", "random", "--deadline-ms", "2000", "--workers", "1", "--runs", "2"]
+    assert main([*argv, "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "fixed:RRT-vis (2 queries, run 2 of 2)" in text and "x 2 runs, pooled" in text
+    assert "p95 of each run: " in text
+    doc = json.loads(out.read_text())
+    assert doc["runs"] == 2
+    for p in doc["scenarios"][0]["policies"]:
+        assert p["queries"] == 4 and len(p["p95_by_run"]) == 2
+        assert sum(p["wins"].values()) == p["solved"]
+        assert min(p["p95_by_run"]) <= p["max_ms"]
+    assert main([*argv[:-1], "0"]) == 2
+    assert "--runs must be at least 1" in capsys.readouterr().err
+
+
+def test_pooled_runs_are_summarised_over_every_run_and_their_counters_summed():
+    def run(times, censored):
+        recs = [
+            QueryRecord(
+                "p", i, "solved" if t is not None else "timeout", t or 1.0, "A" if t else None
+            )
+            for i, t in enumerate(times)
+        ]
+        s = summarize_policy("p", recs, 100.0)
+        s["censored"] = censored
+        return s, {"times": times, "records": recs}
+
+    (a, ea), (b, eb) = run([1.0, 2.0], {"A": 1}), run([3.0, None], {"A": 2, "B": 1})
+    row, extra = pool_runs("p", [(a, ea), (b, eb)], 100.0)
+    assert row["queries"] == 4 and row["solved"] == 3 and row["wins"] == {"A": 3}
+    assert row["max_ms"] == 100.0  # the unsolved one at the deadline, pooled too
+    assert row["p95_by_run"] == [a["p95_ms"], b["p95_ms"]]
+    assert row["p95_ms"] == summarize_policy("p", ea["records"] + eb["records"], 100.0)["p95_ms"]
+    assert row["censored"] == {"A": 3, "B": 1}
+    assert extra["times"] == [1.0, 2.0, 3.0, None]
+    one, _ = pool_runs("p", [(a, ea)], 100.0)
+    assert one == {**a, "p95_by_run": [a["p95_ms"]]}
