@@ -240,9 +240,16 @@ DECISION_INLINE_MAX_MS = 0.3
 #: makes one look dearer).
 DECISION_COST_SAMPLES = 5
 #: After drawing decisions for t seconds, the decisions thread waits this many times t before
-#: the next: at most 1 / (1 + factor) of a core (25 %) goes to deciding ahead, the rest stays
-#: with the workers on a machine with as many cores as workers.
-DECISION_PAUSE_FACTOR = 3.0
+#: the next: at most 1 / (1 + factor) of a core (9 %) goes to deciding ahead, the rest stays
+#: with the workers on a machine with as many cores as workers. At 3 (25 %) an adaptive
+#: decision (about 3 ms of Python) ran beside most races of a closed loop, on a worker's core,
+#: at the daemon's priority; race-bench --runs 3, adaptive, pooled p95 at 3 / 10 / 10 / 3 in
+#: turn: dfl-door-narrow random 4.7 / 4.0 / 4.4 / 5.6 ms, switching 7.3 / 5.0 / 6.6 / 8.1,
+#: scara-door switching 10.2 / 10.2 / 10.4 / 12.5, scara-door-many switching 32.3 / 25.8 /
+#: 36.4 / 37.3, vishard10-two-walls random 15.1 / 23.6 / 16.9 / 24.1, switching 19.4 / 12.4 /
+#: 19.2 / 22.0. At 30 the decisions lagged too far behind a switching stream (dfl-door-narrow
+#: switching 5.5 / 6.9 / 7.0 / 8.4 at 3 / 30 / 3 / 30).
+DECISION_PAUSE_FACTOR = 10.0
 #: A request (policy, cores, deadline, roadmap readiness) that no race has asked for in this
 #: long [s] gets no more decisions drawn ahead.
 DECISION_KEEP_S = 30.0

@@ -12,7 +12,8 @@ decision a race has used: never more decisions than races. So decisions lag the
 statistics by the races that end while one is drawn, and under a flood of queries one
 decision serves several races in a row: Thompson sampling in batches, as with delayed
 feedback. The thread draws at most one decision per DECISION_PAUSE_FACTOR times its own cost,
-so it never takes more than a share of a core from the workers; the policy's `explore_every`
+so it never takes more than a share of a core from the workers (9 %: at 25 % it slowed the
+races it ran beside more than fresher decisions sped them up, constants.py); the policy's `explore_every`
 then counts decisions, not queries. The first race of a request that has no decision yet
 (a new deadline, the roadmap just became ready) decides inline.
 

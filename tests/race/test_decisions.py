@@ -10,6 +10,7 @@ import time
 
 import numpy as np
 
+from metaplanner.constants import DECISION_PAUSE_FACTOR
 from metaplanner.policies.allocation import make_policy
 from metaplanner.policies.base import AllocationRequest, Job, JobOutcome, PolicyBase
 from metaplanner.policies.statistics import TimeToSolutionStats
@@ -126,3 +127,29 @@ def test_a_request_differing_only_in_the_roadmap_outlook_takes_its_kins_decision
         assert len(slow.calls) == 6 and slow.calls[-1][0] != "decisions"
     finally:
         d.close()
+
+
+def test_deciding_ahead_takes_a_bounded_share_of_a_core_under_a_flood_of_races():
+    """A closed loop of short races records one every half millisecond: the thread draws
+    decisions for them but spends at most 1 / (1 + DECISION_PAUSE_FACTOR) of its time in the
+    policy (the rest of that core stays with the workers), and the races in between reuse the
+    latest decision."""
+    d = Decisions(TimeToSolutionStats(), seed=1)
+    slow = _Slow()
+    slow.decides_ahead = True
+    rng = np.random.default_rng(0)
+    try:
+        d.decide(slow, REQ, rng)  # inline: the first race of the request
+        start = time.perf_counter()
+        while time.perf_counter() - start < 0.6:
+            d.decide(slow, REQ, rng)
+            d.record(slow, REQ, _outcomes())
+            time.sleep(0.0005)
+        elapsed = time.perf_counter() - start
+        ahead = [c for c in slow.calls if c[0] == "decisions"]
+    finally:
+        d.close()
+    assert len(ahead) >= 2 and d.reused > len(ahead)
+    # each decision ahead takes >= 2 ms, and the thread pauses DECISION_PAUSE_FACTOR times that
+    # after each round (one round may still be under way when the flood ends)
+    assert (len(ahead) - 1) * 0.002 * (1 + DECISION_PAUSE_FACTOR) <= elapsed
