@@ -129,8 +129,12 @@ class RrtPrmPolicy(PolicyBase):
         target size: grow the map on that core (the part a scene change touched comes back, or
         the tuner raised the target because queries fail to connect; the closed loop of a busy
         client leaves no idle time to grow it in). Otherwise the RRT arm again (a roadmap query
-        answers the same twice)."""
+        answers the same twice). After a growth job the race lent its core to: grow on while
+        the map is not ready (the paper's one core that keeps building it) or wants growth."""
         if ended.kind == "roadmap_query" and req.roadmap_wants_growth and req.roadmap_arm:
+            return Job("roadmap_grow", req.roadmap_arm)
+        grow_on = not req.roadmap_ready or req.roadmap_wants_growth
+        if ended.kind == "roadmap_grow" and grow_on and req.roadmap_arm:
             return Job("roadmap_grow", req.roadmap_arm)
         return Job("solve", self.rrt_arm) if self.rrt_arm in req.arms else None
 

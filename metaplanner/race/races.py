@@ -721,6 +721,21 @@ class Races:
             return False
         return self._add_job(race, ended.slot, ended.job, ended.job_id)
 
+    def growth_ended(self, slot: int, ended: Job, ended_id: str) -> None:
+        """Work-conserving: growth that an open race gave its core to (the policy's
+        roadmap_grow job: for later queries, so not one of the race's jobs) ended before the
+        race did; the core goes back to the race as the policy's refill on the time left
+        (rrt+prm grows on, adaptive runs the solve that adds the most P). The core used to
+        idle to the race's end: on vishard10 a race's one RRT-vis ran to its 1 s deadline
+        beside a map's 250 ms growth chunk and an idle core."""
+        for race in self.running:
+            if race.done or race.suspended or slot not in race.slots:
+                continue
+            busy = any(run.slot == slot for run in race.jobs.values())
+            if not busy and time.perf_counter() < race.deadline - RACE_MIN_ROUND_S:
+                self._add_job(race, slot, ended, ended_id)
+            return
+
     def widen(self) -> None:
         """Work-conserving with shared cores: once nothing waits, a core no race owns goes to
         the open race with the earliest deadline, as one more job of its policy's choice (its
@@ -752,7 +767,9 @@ class Races:
             return False
         if self._slots[slot].running is not None:  # the core is not free after all
             return False
-        ready = race.alloc.roadmap_ready and slot == ROADMAP_SLOT  # a map query runs there
+        on_map = slot == ROADMAP_SLOT and race.alloc.roadmap_arm is not None
+        # a map query runs there, on the map as it is now (it may have been built meanwhile)
+        ready = on_map and self._bg.ready
         if not race.alloc.arms and not ready:
             return False
         alloc = dataclasses.replace(
@@ -763,7 +780,9 @@ class Races:
         )
         running = [r.job for r in race.jobs.values()]
         job = self.decisions.refill(race.policy, alloc, running, ended, self._rng)
-        if job is None or (job.kind != "solve" and not ready):
+        if job is None or (job.kind == "roadmap_query" and not ready):
+            return False
+        if job.kind == "roadmap_grow" and not on_map:  # the map lives on its slot only
             return False
         race.refills += 1
         if job.kind == "roadmap_grow":  # for later queries: not one of the race's jobs

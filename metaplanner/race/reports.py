@@ -1,7 +1,8 @@
 """What the workers report, turned into the supervisor's state: a worker ready (its queued jobs
 go out), a fatal error (logged), a job's result, a worker's death (its jobs end as failed, the
 slot is respawned). Every job's end passes here once: its cancel latency, the roadmap's report,
-the job_end event, then the race it belongs to (races.py).
+the job_end event, then the race it belongs to (races.py), or, for growth a race lent its
+core to, that race.
 
 Events emitted here: worker_ready {worker, pid, generation}, worker_died {worker, reason,
 generation}, job_end {job, worker, arm, kind, race, status, message, started, ended,
@@ -106,3 +107,5 @@ class WorkerReports:
             )
         if run.race is not None:
             self._races.job_ended(run, result, received)
+        elif run.job.kind == "roadmap_grow":
+            self._races.growth_ended(run.slot, run.job, run.job_id)

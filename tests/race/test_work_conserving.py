@@ -165,3 +165,50 @@ def test_a_path_the_map_missed_is_kept_and_the_same_query_then_connects_on_the_m
             if seen and seen[0] != "cancelled":
                 break
         assert seen == (["solved"] if keep_paths else ["infeasible"]), seen
+
+
+def test_growth_that_a_race_lent_its_core_to_hands_the_core_back_when_it_ends(planar):
+    """A race may give a core to roadmap growth (rrt+prm does after its roadmap query fails on
+    a map awaiting repair). Growth runs in chunks of grow_chunk_ms; one that ends while the
+    race is open hands its core back to the race as the policy's refill (rrt+prm: grow on
+    while the map wants it, then its RRT arm), so the core never idles while the query is
+    open. It used to idle from the first chunk's end to the race's deadline."""
+    s = app.supervisor(
+        SupervisorConfig(
+            "planar-2link-spheres",
+            workers=2,
+            policy="rrt+prm:RRT-cla",
+            grow_chunk_ms=20.0,
+            tune_prm=False,
+            seed=3,
+            reachability=False,  # the trapped race must run to its deadline
+        )
+    )
+    events: list[dict] = []
+    with s:
+        assert _wait(lambda: s.snapshot()["roadmap"].get("ready"), 60)
+        trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
+        s.observe(events.append)
+        # no wait for the repair: the race finds the map awaiting it
+        s.update_scene([Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in trap]).result(5)
+        rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 1200, id="g")).result(20)
+        assert rep.status == Status.TIMEOUT
+        assert _wait(lambda: any(e["event"] == "race_recorded" for e in events), 10)
+    start = next(e for e in events if e["event"] == "race_start")
+    end = next(e for e in events if e["event"] == "race_end")
+    assert start["decision"]["jobs"] == ["RRT-cla", "roadmap_query(PRM-vis)"]
+    during = events[events.index(start) : events.index(end)]
+    refills = [e for e in during if e["event"] == "job_refill"]
+    lent = {e["job"] for e in refills if e["arm"] == "roadmap_grow(PRM-vis)"}
+    assert lent, "the failed query's core was to grow the map"
+    # every growth chunk of the race's that ended before the race did handed its core back
+    ended = [
+        e["job"]
+        for e in during
+        if e["event"] == "job_end" and e["job"] in lent and e["status"] != "cancelled"
+    ]
+    assert ended
+    handed_back = {e["ended"] for e in refills}
+    assert all(j in handed_back for j in ended), (ended, refills)
+    assert all(e["worker"] == 0 for e in refills if e["ended"] in ended)
+    assert {t["worker"] for t in rep.tried} == {0, 1}
