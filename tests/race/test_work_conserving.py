@@ -11,12 +11,11 @@ import numpy as np
 import pytest
 
 from metaplanner import app
-from metaplanner.model.scene import Mutation, MutationOp
 from metaplanner.planning.results import Status
 from metaplanner.race import wire
 from metaplanner.race.records import WORKER_DIED, outcome
 from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
-from tests.support.scenes import trapped_scene
+from tests.support.scenes import trap_mutations
 
 
 def _wait(pred, timeout=5.0) -> bool:
@@ -52,8 +51,7 @@ def test_a_job_failing_at_once_is_followed_on_its_core_by_the_next_job(planar):
     events: list[dict] = []
     with s:
         assert _wait(lambda: s.snapshot()["roadmap"].get("ready"), 60)
-        trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
-        s.update_scene([Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in trap]).result(5)
+        s.update_scene(trap_mutations(planar, (planar.start, planar.goal))).result(5)
         assert _wait(lambda: _repaired(s.snapshot()["roadmap"]), 60)
         s.observe(events.append)
         rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 1500, id="w")).result(20)
@@ -187,10 +185,9 @@ def test_growth_that_a_race_lent_its_core_to_hands_the_core_back_when_it_ends(pl
     events: list[dict] = []
     with s:
         assert _wait(lambda: s.snapshot()["roadmap"].get("ready"), 60)
-        trap = [o for o in trapped_scene(planar).obstacles() if o.id.startswith("trap")]
         s.observe(events.append)
         # no wait for the repair: the race finds the map awaiting it
-        s.update_scene([Mutation(MutationOp.UPSERT, o.id, o.shape, o.pose) for o in trap]).result(5)
+        s.update_scene(trap_mutations(planar, (planar.start, planar.goal))).result(5)
         rep = s.plan(PlanRequest(tuple(planar.start), tuple(planar.goal), 1200, id="g")).result(20)
         assert rep.status == Status.TIMEOUT
         assert _wait(lambda: any(e["event"] == "race_recorded" for e in events), 10)
