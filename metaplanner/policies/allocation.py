@@ -131,10 +131,9 @@ class RrtPrmPolicy(PolicyBase):
         client leaves no idle time to grow it in). Otherwise the RRT arm again (a roadmap query
         answers the same twice). After a growth job the race lent its core to: grow on while
         the map is not ready (the paper's one core that keeps building it) or wants growth."""
-        if ended.kind == "roadmap_query" and req.roadmap_wants_growth and req.roadmap_arm:
-            return Job("roadmap_grow", req.roadmap_arm)
-        grow_on = not req.roadmap_ready or req.roadmap_wants_growth
-        if ended.kind == "roadmap_grow" and grow_on and req.roadmap_arm:
+        after_grow = ended.kind == "roadmap_grow" and not req.roadmap_ready
+        grow = after_grow or (ended.kind != "solve" and req.roadmap_wants_growth)
+        if grow and req.roadmap_arm:
             return Job("roadmap_grow", req.roadmap_arm)
         return Job("solve", self.rrt_arm) if self.rrt_arm in req.arms else None
 

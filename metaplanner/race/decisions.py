@@ -13,8 +13,8 @@ statistics by the races that end while one is drawn, and under a flood of querie
 decision serves several races in a row: Thompson sampling in batches, as with delayed
 feedback. The thread draws at most one decision per DECISION_PAUSE_FACTOR times its own cost,
 so it never takes more than a share of a core from the workers (9 %: at 25 % it slowed the
-races it ran beside more than fresher decisions sped them up, constants.py); the policy's `explore_every`
-then counts decisions, not queries. The first race of a request that has no decision yet
+races it ran beside more than fresher decisions sped them up, constants.py); the policy's
+`explore_every` then counts decisions, not queries. The first race of a request that has no decision yet
 (a new deadline, the roadmap just became ready) decides inline.
 
 Which way a policy goes is declared (`PolicyBase.decides_ahead`: adaptive) or measured: the

@@ -721,20 +721,19 @@ class Races:
             return False
         return self._add_job(race, ended.slot, ended.job, ended.job_id)
 
-    def growth_ended(self, slot: int, ended: Job, ended_id: str) -> None:
+    def growth_ended(self, run: JobRun) -> None:
         """Work-conserving: growth that an open race gave its core to (the policy's
         roadmap_grow job: for later queries, so not one of the race's jobs) ended before the
         race did; the core goes back to the race as the policy's refill on the time left
         (rrt+prm grows on, adaptive runs the solve that adds the most P). The core used to
         idle to the race's end: on vishard10 a race's one RRT-vis ran to its 1 s deadline
         beside a map's 250 ms growth chunk and an idle core."""
-        for race in self.running:
-            if race.done or race.suspended or slot not in race.slots:
-                continue
-            busy = any(run.slot == slot for run in race.jobs.values())
-            if not busy and time.perf_counter() < race.deadline - RACE_MIN_ROUND_S:
-                self._add_job(race, slot, ended, ended_id)
-            return
+        race = next(
+            (r for r in self.running if not r.done and not r.suspended and run.slot in r.slots),
+            None,
+        )
+        if race is not None and time.perf_counter() < race.deadline - RACE_MIN_ROUND_S:
+            self._refill(race, run)  # refused where a job of the race holds the core already
 
     def widen(self) -> None:
         """Work-conserving with shared cores: once nothing waits, a core no race owns goes to

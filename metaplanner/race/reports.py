@@ -108,4 +108,4 @@ class WorkerReports:
         if run.race is not None:
             self._races.job_ended(run, result, received)
         elif run.job.kind == "roadmap_grow":
-            self._races.growth_ended(run.slot, run.job, run.job_id)
+            self._races.growth_ended(run)
