@@ -341,7 +341,8 @@ def race_bench(
     both. warm_roadmap: each policy's stream starts once its background roadmap is built
     (in idle time) instead of on a cold map. runs: each policy (and the baseline) this many
     times on the same queries, run r with seed + RUN_SEED_STEP * r (a fresh supervisor, a
-    fresh learner), pooled into one row (`pool_runs`)."""
+    fresh learner), pooled into one row (`pool_runs`); run r of every policy and of the
+    baseline comes before run r + 1 of any, in `run_order`."""
     if runs < 1:
         raise ValueError(f"runs must be >= 1, got {runs!r}")
 
@@ -370,19 +371,29 @@ def race_bench(
         stream = make_stream(sc, kind, queries, seed)
         entry: dict[str, Any] = {"scenario": sc.name, "stream": kind, "policies": []}
         tag = f"{sc.name}" if kind == "scenario" else f"{sc.name} --stream {kind}"
-        for policy, reach, tune in itertools.product(policies, reachability, tuner):
-            label = policy_label(policy, reach, tune)
-            parts = []
-            for r in range(runs):
+        variants = list(itertools.product(policies, reachability, tuner))
+        parts: dict[int, list[tuple[dict[str, Any], dict[str, Any]]]] = {
+            v: []
+            for v in range(len(variants) + 1)  # the last: the baseline
+        }
+        for r in range(runs):
+            for v in run_order(len(variants) + 1, r):
+                run_seed = seed + RUN_SEED_STEP * r
+                if v == len(variants):
+                    progress(f"{tag}: baseline {BASELINE}{_run_tag(r, runs)}")
+                    parts[v].append(run_baseline(sc, stream, deadline_ms, run_seed))
+                    continue
+                policy, reach, tune = variants[v]
+                label = policy_label(policy, reach, tune)
                 progress(f"{tag}: {label} ({queries} queries{_run_tag(r, runs)})")
-                parts.append(
+                parts[v].append(
                     run_policy(
                         sc,
                         policy,
                         stream,
                         deadline_ms,
                         workers,
-                        seed + RUN_SEED_STEP * r,
+                        run_seed,
                         reach,
                         arms,
                         roadmap_params,
@@ -390,17 +401,13 @@ def race_bench(
                         warm_roadmap,
                     )
                 )
-            summary, extra = pool_runs(label, parts, deadline_ms)
+        for v, (policy, reach, tune) in enumerate(variants):
+            summary, extra = pool_runs(policy_label(policy, reach, tune), parts[v], deadline_ms)
             cancels += extra["cancel_latency_ms"]
             overheads += extra["overhead_ms"]
             entry["policies"].append(summary)
             extras[f"{sc.name}/{kind}/{summary['policy']}"] = extra
-        progress(f"{tag}: baseline {BASELINE}")
-        summary, extra = pool_runs(
-            BASELINE,
-            [run_baseline(sc, stream, deadline_ms, seed + RUN_SEED_STEP * r) for r in range(runs)],
-            deadline_ms,
-        )
+        summary, extra = pool_runs(BASELINE, parts[len(variants)], deadline_ms)
         entry["policies"].append(summary)
         extras[f"{sc.name}/{kind}/{BASELINE}"] = extra
         if single_arms:
@@ -420,6 +427,14 @@ def race_bench(
     out["overhead_ms"] = sample_stats(overheads)
     out["_extras"] = extras
     return out
+
+
+def run_order(n: int, r: int) -> list[int]:
+    """The order of n policies (the baseline last) in run r of --runs: forward in even runs,
+    backward in odd ones (A B C, C B A, ...), so that a machine whose speed drifts over the
+    bench weighs on every policy alike, not on the ones run last."""
+    order = list(range(n))
+    return order if r % 2 == 0 else order[::-1]
 
 
 def _run_tag(r: int, runs: int) -> str:

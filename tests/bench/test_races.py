@@ -127,14 +127,24 @@ def test_a_sparse_roadmap_with_and_without_the_tuner_on_the_same_queries(tmp_pat
 
 def test_runs_pool_fresh_supervisors_on_the_same_queries(tmp_path, capsys):
     """--runs: each policy and the baseline R times on the same queries, each run a fresh
-    supervisor with its own seed; a row pools the runs and lists each run's p95."""
+    supervisor with its own seed, the runs interleaved (every part of run 1, then run 2's in
+    the reverse order); a row pools the runs and lists each run's p95."""
     out = tmp_path / "race.json"
-    argv = ["race-bench", "planar-2link-spheres", "--policy", "fixed:RRT-vis", "--queries", "2"]
-    argv += ["--stream", "random", "--deadline-ms", "2000", "--workers", "1", "--runs", "2"]
+    argv = ["race-bench", "planar-2link-spheres", "--policy", "fixed:RRT-vis"]
+    argv += ["--policy", "fixed:RRT-cla", "--queries", "2", "--stream", "random"]
+    argv += ["--deadline-ms", "2000", "--workers", "1", "--runs", "2"]
     assert main([*argv, "--json", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "fixed:RRT-vis (2 queries, run 2 of 2)" in text and "x 2 runs, pooled" in text
-    assert "p95 of each run: " in text
+    parts = [line.split(": ", 1)[1] for line in text.splitlines() if " of 2" in line]
+    assert parts == [
+        "fixed:RRT-vis (2 queries, run 1 of 2)",
+        "fixed:RRT-cla (2 queries, run 1 of 2)",
+        "baseline ompl-rrtconnect, run 1 of 2",
+        "baseline ompl-rrtconnect, run 2 of 2",
+        "fixed:RRT-cla (2 queries, run 2 of 2)",
+        "fixed:RRT-vis (2 queries, run 2 of 2)",
+    ]
+    assert "x 2 runs, pooled" in text and "p95 of each run: " in text
     doc = json.loads(out.read_text())
     assert doc["runs"] == 2
     for p in doc["scenarios"][0]["policies"]:
