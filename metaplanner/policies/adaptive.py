@@ -82,6 +82,10 @@ class AdaptiveConfig:
         when it misses (hedging.with_fallback), after the upper quartile of its last
         MISS_WINDOW misses' durations in the pooled context (none yet: as a job that holds its
         core to the deadline); False = as a job that holds its core to the deadline.
+    rank_quantile: what breaks the tie between allocations of about the same P: 0 (default)
+        = their expected race time capped at the deadline; q in (0, 1) = the time by which
+        they have a path with probability q (e.g. 0.95: the p95 the benchmarks judge),
+        which a slow tail weighs on where the mean barely moves.
     hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
         own observed hazard; False (default) = flat to the deadline (an arm whose longest
         run was censored at an incumbent's fast time reads as never solving after it).
@@ -99,6 +103,7 @@ class AdaptiveConfig:
     grow_outlook: bool = True
     explore_weight: float = 0.25
     hazard_tail: bool = False
+    rank_quantile: float = 0.0
     restarts: bool = True
     query_fallback: bool = True
 
@@ -114,6 +119,8 @@ class AdaptiveConfig:
             raise ValueError(f"explore_weight must be finite and > 0, got {w!r}")
         if not 1 <= self.draws <= 1000:
             raise ValueError(f"draws must be in [1, 1000], got {self.draws!r}")
+        if not (math.isfinite(self.rank_quantile) and 0 <= self.rank_quantile < 1):
+            raise ValueError(f"rank_quantile must be in [0, 1), got {self.rank_quantile!r}")
         if self.max_enumerated < 1:
             raise ValueError(f"max_enumerated must be >= 1, got {self.max_enumerated!r}")
 
@@ -422,8 +429,13 @@ class AdaptivePolicy(PolicyBase):
     ) -> _Scored:
         p, t = look.score(counts)
         near = p >= p.max() - self.config.p_tolerance
-        t_best = t[near].min()
-        fastest = near & (t <= t_best + 1e-9 * look.grid[-1])
+        q = self.config.rank_quantile
+        eps = 1e-9 * look.grid[-1]
+        fastest = near
+        if q:
+            tq = look.quantile(counts, q)
+            fastest = near & (tq <= tq[near].min() + eps)
+        fastest = fastest & (t <= t[fastest].min() + eps)
         present = counts > 0
         anchored = (present & evidence.proven).any(axis=1) & self.config.cautious_start
         variety = (

@@ -20,7 +20,7 @@ from metaplanner.policies import (
     record_race,
 )
 from metaplanner.policies.allocation import make_policy
-from metaplanner.policies.hedging import outlook, with_fallback
+from metaplanner.policies.hedging import outlook, quantile_times, with_fallback
 from metaplanner.policies.statistics import StatsConfig, TimeToSolutionStats
 
 T = 100.0
@@ -194,3 +194,43 @@ def test_void_jobs_give_no_sample_and_short_budgets_censor_at_their_budget():
     ]
     with pytest.raises(ValueError):
         AllocationRequest(2, T, ("A",), "c", regimes=(("r", 0.0),))
+
+
+def test_quantile_times_interpolates_between_grid_times_and_caps_at_the_deadline():
+    grid = np.array([0.0, 1.0, 2.0, 4.0, 8.0])
+    p_none = np.array(
+        [
+            [1.0, 0.8, 0.4, 0.04, 0.0],  # P(path) 0.6 at 2, 0.96 at 4: 0.95 at 2 + 2 * 35/36
+            [1.0, 1.0, 1.0, 1.0, 0.9],  # never reaches 0.95: the deadline
+            [0.0, 0.0, 0.0, 0.0, 0.0],  # a path at once
+        ]
+    )
+    got = quantile_times(p_none, grid, 0.95)
+    assert got == pytest.approx([2.0 + 2.0 * 0.35 / 0.36, 8.0, 0.0])
+    assert quantile_times(p_none, grid, 0.5)[0] == pytest.approx(1.0 + 0.3 / 0.4)
+
+
+def test_rank_quantile_breaks_ties_on_the_tail_instead_of_the_mean():
+    """A solves 9 runs in 10 within 1 ms and the 10th at 500 ms; B always at 20 ms. Both
+    pairs find a path by the deadline. A + B has the lower expected time (2.9 against 6.0
+    ms: B caps A's slow tenth at 20 ms); A x 2 has the lower p95 (1 ms: both runs slow
+    together only once in a hundred). The mean picks the hedge, the p95 two seeds of A."""
+    stats = TimeToSolutionStats(StatsConfig(forgetting=1.0))
+    for i in range(100):
+        stats.record("A", "c", 500.0 if i % 10 == 0 else 1.0, False)
+        stats.record("B", "c", 20.0, False)
+    req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
+    rng = np.random.default_rng(0)
+
+    def pick(**kw) -> tuple[str, ...]:
+        pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, thompson=False, **kw))
+        return names(pol.allocate(req, stats, rng))
+
+    assert pick() == ("A", "B")
+    assert pick(rank_quantile=0.95) == ("A", "A")
+    look = outlook(stats, ("A", "B"), (("c", 1.0),), 1000.0, 1, None)
+    mean = look.score(np.array([[2, 0], [1, 1]]))[1]
+    tail = look.quantile(np.array([[2, 0], [1, 1]]), 0.95)
+    assert mean[1] < mean[0] and tail[0] < tail[1]
+    with pytest.raises(ValueError, match="rank_quantile"):
+        AdaptiveConfig.parse("rank_quantile=1")
