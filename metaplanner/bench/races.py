@@ -372,10 +372,10 @@ def race_bench(
         entry: dict[str, Any] = {"scenario": sc.name, "stream": kind, "policies": []}
         tag = f"{sc.name}" if kind == "scenario" else f"{sc.name} --stream {kind}"
         variants = list(itertools.product(policies, reachability, tuner))
-        parts: dict[int, list[tuple[dict[str, Any], dict[str, Any]]]] = {
-            v: []
-            for v in range(len(variants) + 1)  # the last: the baseline
-        }
+        # each variant's runs, then the baseline's (the last)
+        parts: list[list[tuple[dict[str, Any], dict[str, Any]]]] = [
+            [] for _ in range(len(variants) + 1)
+        ]
         for r in range(runs):
             for v in run_order(len(variants) + 1, r):
                 run_seed = seed + RUN_SEED_STEP * r

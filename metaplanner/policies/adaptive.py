@@ -18,6 +18,7 @@ from metaplanner.policies.hedging import (
     multisets,
     n_multisets,
     outlook,
+    quantile_times,
     with_fallback,
 )
 from metaplanner.policies.restarts import restart_cutoff
@@ -427,13 +428,14 @@ class AdaptivePolicy(PolicyBase):
     def _rank(
         self, look: Outlook, counts: np.ndarray, evidence: _Evidence, rng: np.random.Generator
     ) -> _Scored:
-        p, t = look.score(counts)
+        p_none = look.no_path(counts)
+        p, t = look.summary(p_none)
         near = p >= p.max() - self.config.p_tolerance
         q = self.config.rank_quantile
         eps = 1e-9 * look.grid[-1]
         fastest = near
         if q:
-            tq = look.quantile(counts, q)
+            tq = quantile_times(p_none, look.grid, q)
             fastest = near & (tq <= tq[near].min() + eps)
         fastest = fastest & (t <= t[fastest].min() + eps)
         present = counts > 0

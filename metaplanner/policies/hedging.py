@@ -60,7 +60,10 @@ class Outlook:
     def score(self, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For allocations given as counts (A, K): the expected P(path by the deadline) (A,)
         and the expected race time capped at the deadline [ms] (A,)."""
-        p_none = self.no_path(counts)
+        return self.summary(self.no_path(counts))
+
+    def summary(self, p_none: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`score` from the allocations' `no_path` curves (A, G)."""
         return 1.0 - p_none[:, -1], p_none[:, :-1] @ np.diff(self.grid)
 
     def no_path(self, counts: np.ndarray) -> np.ndarray:
@@ -69,24 +72,18 @@ class Outlook:
         none = np.exp(np.einsum("ak,dkg->adg", counts, self.log_s))
         return np.einsum("d,adg->ag", self.weights, none)
 
-    def quantile(self, counts: np.ndarray, level: float) -> np.ndarray:
-        """(A,): the time [ms] by which each allocation has a path with probability `level`
-        (linear between grid times; the deadline where P stays below `level`)."""
-        return quantile_times(self.no_path(counts), self.grid, level)
-
 
 def quantile_times(p_none: np.ndarray, grid: np.ndarray, level: float) -> np.ndarray:
     """Per row of p_none (A, G), non-increasing in g: the first time its P(path) = 1 - p_none
-    reaches `level`, interpolated on `grid`; grid[-1] where it never does."""
+    reaches `level` [ms], interpolated on `grid`; grid[-1] where it never does."""
     reached = 1.0 - p_none >= level
-    g = np.argmax(reached, axis=1)  # the first grid time that reaches it (0: none does)
+    g = np.argmax(reached, axis=1)  # the first grid time that reaches it
     before = np.maximum(g - 1, 0)
     rows = np.arange(p_none.shape[0])
     p0, p1 = 1.0 - p_none[rows, before], 1.0 - p_none[rows, g]
     with np.errstate(invalid="ignore", divide="ignore"):
         frac = np.where(p1 > p0, (level - p0) / (p1 - p0), 1.0)
-    t = grid[before] + np.clip(frac, 0.0, 1.0) * (grid[g] - grid[before])
-    t = np.where(g == 0, grid[0], t)
+    t = grid[before] + np.clip(frac, 0.0, 1.0) * (grid[g] - grid[before])  # g = 0: grid[0]
     return np.where(reached.any(axis=1), t, grid[-1])
 
 

@@ -707,7 +707,7 @@ class Races:
         """Work-conserving: a core whose job ended without a path while the query is open
         gets the next best job at once (the policy's refill, on the time left); when no job
         of the race is left and no refill was possible, a new round or the timeout."""
-        if time.perf_counter() < race.deadline - RACE_MIN_ROUND_S and self._refill(race, run):
+        if self._refill(race, run):
             return
         if race.jobs:
             return
@@ -717,6 +717,9 @@ class Races:
         self.timeout(race)
 
     def _refill(self, race: Race, ended: JobRun) -> bool:
+        """The policy's next job on the core `ended` freed, if the race has time for one."""
+        if time.perf_counter() >= race.deadline - RACE_MIN_ROUND_S:
+            return False
         if ended.slot in race.distrusted or ended.slot not in self._live_slots(race):
             return False
         return self._add_job(race, ended.slot, ended.job, ended.job_id)
@@ -732,7 +735,7 @@ class Races:
             (r for r in self.running if not r.done and not r.suspended and run.slot in r.slots),
             None,
         )
-        if race is not None and time.perf_counter() < race.deadline - RACE_MIN_ROUND_S:
+        if race is not None:
             self._refill(race, run)  # refused where a job of the race holds the core already
 
     def widen(self) -> None:

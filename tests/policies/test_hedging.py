@@ -230,7 +230,7 @@ def test_rank_quantile_breaks_ties_on_the_tail_instead_of_the_mean():
     assert pick(rank_quantile=0.95) == ("A", "A")
     look = outlook(stats, ("A", "B"), (("c", 1.0),), 1000.0, 1, None)
     mean = look.score(np.array([[2, 0], [1, 1]]))[1]
-    tail = look.quantile(np.array([[2, 0], [1, 1]]), 0.95)
+    tail = quantile_times(look.no_path(np.array([[2, 0], [1, 1]])), look.grid, 0.95)
     assert mean[1] < mean[0] and tail[0] < tail[1]
     with pytest.raises(ValueError, match="rank_quantile"):
         AdaptiveConfig.parse("rank_quantile=1")
