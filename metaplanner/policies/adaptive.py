@@ -30,6 +30,16 @@ log = logging.getLogger(__name__)
 
 #: The roadmap query's misses whose durations estimate when its core is refilled.
 MISS_WINDOW = 32
+#: An arm's restart cutoff is found again once its series has a quarter more samples than it
+#: was found from, at least the first and at most the second of these many: the search (a
+#: Kaplan-Meier curve and the capped time at each candidate cutoff) was a quarter of a
+#: decision's cost, redone on every decision for a cutoff that moves as slowly as its curve.
+CUTOFF_REFRESH_SAMPLES = (8, 64)
+#: Cutoffs kept (an arm per context and deadline; the least recently found go first).
+CUTOFF_CACHE = 256
+#: Requests whose latest decision's outlook is kept for the refills (query-aware contexts
+#: make a request per kind of query; the least recently decided goes first).
+REFILL_BASES = 64
 
 
 @dataclass(frozen=True)
@@ -164,6 +174,20 @@ class _Evidence:
 
 
 @dataclass(frozen=True)
+class _Basis:
+    """What a refill ranks on: its request's latest decision's candidates, outlook and
+    evidence. The refill runs on the races' thread while the race is open, often with a
+    solve's path waiting behind it: drawing the outlook again there cost it ~2.5 ms of
+    Python, more than a race on dfl-door-narrow; the decision's draws, cut at the time left
+    (`Outlook.until`), lag the statistics by one decision, as every decision drawn ahead
+    does."""
+
+    cands: tuple[Job, ...]
+    look: Outlook
+    evidence: _Evidence
+
+
+@dataclass(frozen=True)
 class _Scored:
     counts: tuple[int, ...]
     p: float  # expected P(path by the deadline)
@@ -191,13 +215,17 @@ class AdaptivePolicy(PolicyBase):
     P_minus on one core fewer and P_ready the best P on one core fewer plus a roadmap query,
     one core grows the roadmap iff P_full - P_minus <= grow_loss, or
     roadmap_payoff * (P_ready - P_full) >= P_full - P_minus; and, when the request says how
-    much growth the map still needs and how many queries it would then serve, iff the time the ready map saves over those queries is at least the time the
-    growth costs the races until then (`_growth_pays`; with deadlines far beyond the arms'
+    much growth the map still needs and how many queries it would then serve, iff the time
+    the ready map saves over those queries is at least the time the growth costs the races
+    until then (`_growth_pays`; with deadlines far beyond the arms'
     times every P is about 1 and the P rule alone grew the map in every race).
     `last_decision` (plain data) holds the jobs, `predicted_p_deadline`, `expected_ms`.
     """
 
     decides_ahead = True  # posterior draws and the multisets' scores: milliseconds of numpy
+    #: its refill reads the decisions' outlooks, replaced whole, and the races' statistics
+    #: (race/decisions.py): it need not wait while the decisions thread draws
+    refill_locks = False
 
     def __init__(self, config: AdaptiveConfig | None = None) -> None:
         self.config = config or AdaptiveConfig()
@@ -208,6 +236,10 @@ class AdaptivePolicy(PolicyBase):
         # per pooled context, the latest roadmap-query misses' durations [ms]; a tuple
         # replaced whole (the races' refills read it beside the decisions' thread)
         self._misses: dict[str, tuple[float, ...]] = {}
+        # by _basis_key and deadline, the least recently decided first
+        self._bases: dict[tuple[object, ...], _Basis] = {}
+        # (arm, context, deadline) -> (its series' recorded count, cutoff or None)
+        self._cutoff_cache: dict[tuple[str, str, float], tuple[int, float | None]] = {}
         self.last_decision: dict[str, object] = {}
 
     def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
@@ -230,6 +262,7 @@ class AdaptivePolicy(PolicyBase):
         cands = self._candidates(req)
         look = self._outlook(req, cands, stats, rng)
         evidence = self._evidence(req, cands, stats)
+        self._keep_basis(req, _Basis(tuple(cands), look, evidence))
         n = len(req.arms)
         q = n if req.roadmap_arm else None
         decision: dict[str, object] = {"roadmap_grow": False}
@@ -297,8 +330,15 @@ class AdaptivePolicy(PolicyBase):
         answer); a solve arm is (a new seed is a new draw)."""
         if not req.arms:
             return None
-        cands = self._candidates(req)
-        look = self._outlook(req, cands, stats, rng)
+        basis = self._basis(req)
+        if basis is None:  # no decision of this request yet (a refill of a cheap inline one)
+            cands = self._candidates(req)
+            basis = _Basis(
+                tuple(cands),
+                self._outlook(req, cands, stats, rng),
+                self._evidence(req, cands, stats),
+            )
+        cands, look, evidence = list(basis.cands), basis.look.until(req.deadline_ms), basis.evidence
         base = _counts(list(running), cands)[0]
         options = []
         for k, job in enumerate(cands):
@@ -311,26 +351,49 @@ class AdaptivePolicy(PolicyBase):
             options.append((k, c))
         if not options:
             return None
-        evidence = self._evidence(req, cands, stats)
         best = self._rank(look, np.asarray([c for _, c in options]), evidence, rng)
         k = next(k for k, c in options if tuple(c) == best.counts)
         self._note_run(req.pooled_context, [cands[k]], count_query=False)
         return cands[k]
 
     # -- parts -----------------------------------------------------------------------------
-    @staticmethod
-    def _cutoffs(req: AllocationRequest, stats: TimeToSolutionStats) -> dict[str, float]:
+    def _keep_basis(self, req: AllocationRequest, basis: _Basis) -> None:
+        """Replaced whole (the races' thread reads it beside the decisions thread)."""
+        key = (*_basis_key(req), req.deadline_ms)
+        self._bases.pop(key, None)
+        self._bases[key] = basis
+        while len(self._bases) > REFILL_BASES:
+            self._bases.pop(next(iter(self._bases)), None)
+
+    def _basis(self, req: AllocationRequest) -> _Basis | None:
+        """The basis of the shortest deadline that covers the refill's time left."""
+        want, left = _basis_key(req), req.deadline_ms
+        fits = [
+            (k[-1], b) for k, b in list(self._bases.items()) if k[:-1] == want and k[-1] >= left
+        ]
+        return min(fits, key=lambda f: f[0])[1] if fits else None
+
+    def _cutoffs(self, req: AllocationRequest, stats: TimeToSolutionStats) -> dict[str, float]:
         """Each arm's restart cutoff [ms] where one pays within the request's deadline, from
         the narrowest of the request's contexts that has its samples (for the refills too,
-        whichever arm they run)."""
+        whichever arm they run); found again as CUTOFF_REFRESH_SAMPLES says."""
         out = {}
+        cache = self._cutoff_cache
         for arm in req.arms:
             ctx = next((c for c in (req.context, *req.fallbacks) if stats.has_data(arm, c)), None)
             if ctx is None:
                 continue
-            tau = restart_cutoff(*stats.observations(arm, ctx), req.deadline_ms)
-            if tau is not None:
-                out[arm] = round(tau, 3)
+            key, n = (arm, ctx, req.deadline_ms), stats.recorded(arm, ctx)
+            hit = cache.get(key)
+            lo, hi = CUTOFF_REFRESH_SAMPLES
+            if hit is None or not 0 <= n - hit[0] < min(max(lo, hit[0] // 4), hi):
+                tau = restart_cutoff(*stats.observations(arm, ctx), req.deadline_ms)
+                cache.pop(key, None)
+                cache[key] = hit = (n, tau)
+                while len(cache) > CUTOFF_CACHE:
+                    cache.pop(next(iter(cache)), None)
+            if hit[1] is not None:
+                out[arm] = round(hit[1], 3)
         return out
 
     @staticmethod
@@ -493,6 +556,12 @@ class AdaptivePolicy(PolicyBase):
         victim = int(np.argmax(look.score(without)[0]))
         jobs[victim] = pick
         return str(pick)
+
+
+def _basis_key(req: AllocationRequest) -> tuple[object, ...]:
+    """What a refill's request shares with its race's decision (a refill changes the
+    deadline to the time left and the roadmap's readiness only)."""
+    return (req.arms, req.roadmap_arm, req.context, req.fallbacks, req.regimes)
 
 
 def _counts(jobs: Sequence[Job], cands: Sequence[Job]) -> np.ndarray:

@@ -252,6 +252,9 @@ class PolicyBase:
     #: decides ahead from its first race instead of being timed inline on the first
     #: DECISION_COST_SAMPLES races (5 % of a 100-query stream, each a few ms before dispatch)
     decides_ahead: bool = False
+    #: whether its refill must wait while the decisions thread uses it (False: its refill
+    #: reads only state that thread replaces whole)
+    refill_locks: bool = True
 
     def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
         return None

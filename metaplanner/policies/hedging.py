@@ -66,6 +66,23 @@ class Outlook:
         """`score` from the allocations' `no_path` curves (A, G)."""
         return 1.0 - p_none[:, -1], p_none[:, :-1] @ np.diff(self.grid)
 
+    def until(self, t_ms: float) -> Outlook:
+        """The same draws on the grid cut at t_ms, which becomes its last point (log S
+        interpolated there): a refill's horizon is the time its race has left."""
+        g = self.grid
+        if t_ms >= g[-1]:
+            return self
+        m = max(1, int(np.searchsorted(g, t_ms, side="left")))  # g[m - 1] < t_ms <= g[m]
+        frac = (t_ms - g[m - 1]) / (g[m] - g[m - 1])
+        lo, hi = self.log_s[:, :, m - 1], self.log_s[:, :, m]
+        last = (lo + max(frac, 0.0) * (hi - lo))[:, :, None]
+        return Outlook(
+            self.keys,
+            np.append(g[:m], max(t_ms, g[m - 1])),
+            np.concatenate([self.log_s[:, :, :m], last], axis=2),
+            self.weights,
+        )
+
     def no_path(self, counts: np.ndarray) -> np.ndarray:
         """(A, G): the expected P(no path yet) of each allocation at each grid time."""
         counts = np.atleast_2d(np.asarray(counts, dtype=float))

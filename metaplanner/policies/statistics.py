@@ -307,6 +307,12 @@ class TimeToSolutionStats:
         d, c, _ = self._arrays(s)
         return d, c, self.weights(arm, context)
 
+    def recorded(self, arm: str, context: str) -> int:
+        """Samples ever recorded for (arm, context), the dropped ones included: a version
+        of its series (what a cache of an estimate from it is keyed by)."""
+        s = self._series.get((arm, context))
+        return s.total_recorded if s else 0
+
     def counts(self, arm: str, context: str) -> tuple[int, int]:
         """(events, censored) among the kept samples (unweighted)."""
         s = self._series.get((arm, context))

@@ -14,16 +14,20 @@ decision serves several races in a row: Thompson sampling in batches, as with de
 feedback. The thread draws at most one decision per DECISION_PAUSE_FACTOR times its own cost,
 so it never takes more than a share of a core from the workers (9 %: at 25 % it slowed the
 races it ran beside more than fresher decisions sped them up, constants.py); the policy's
-`explore_every` then counts decisions, not queries. The first race of a request that has no decision yet
-(a new deadline, the roadmap just became ready) decides inline.
+`explore_every` then counts decisions, not queries. The first race of a request that has no
+decision yet (a new deadline, the roadmap just became ready) decides inline. A refill
+(a core freed mid-race) is the policy's own call on the races' thread; adaptive ranks it on
+its latest decision's outlook, without waiting for the thread (`PolicyBase.refill_locks`).
 
 Which way a policy goes is declared (`PolicyBase.decides_ahead`: adaptive) or measured: the
 cheapest of its first DECISION_COST_SAMPLES inline decisions, against DECISION_INLINE_MAX_MS.
-A policy object is only ever used by one thread at a time (its lock).
+A policy object is only ever used by one thread at a time (its lock), but for a refill that
+needs no lock.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import dataclasses
 import logging
@@ -178,7 +182,7 @@ class Decisions:
         """The policy's next job for a freed core (inline: the core waits for it). A policy
         whose refill raises leaves the core idle, it never breaks the race."""
         e = self._entry(policy)
-        with e.lock:
+        with e.lock if policy.refill_locks else contextlib.nullcontext():
             try:
                 return policy.refill(req, running, ended, self.stats, rng)
             except ValueError:

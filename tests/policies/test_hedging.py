@@ -175,6 +175,57 @@ def test_refill_gives_the_core_the_next_best_job():
     assert rp.refill(ready, [Job("solve", "A")], query, stats, rng) == Job("solve", "A")
 
 
+def _one_fast(fast: str, slow: str, seed: int = 0) -> TimeToSolutionStats:
+    """Context "c": arm `fast` solves in ~10 ms, `slow` rarely within T (40 runs each)."""
+    rng = np.random.default_rng(seed)
+    stats = TimeToSolutionStats(StatsConfig(forgetting=1.0))
+    for _ in range(40):
+        for arm, med in ((fast, 10.0), (slow, 2000.0)):
+            t = med * math.exp(0.8 * rng.standard_normal())
+            stats.record(arm, "c", min(t, T), censored=t > T)
+    return stats
+
+
+def test_a_refill_ranks_on_its_decisions_outlook_cut_at_the_time_left():
+    """The races' thread refills a freed core while the race is open: it ranks the options on
+    the outlook its request's latest decision drew (no posterior draws of its own), cut at the
+    time the race has left. Statistics that changed since are not read until the next
+    decision; a request no decision has drawn for is refilled from the statistics."""
+    a_fast, b_fast = _one_fast("A", "B"), _one_fast("B", "A")
+    req = AllocationRequest(2, T, ("A", "B"), "c")
+    later = req.with_deadline(60.0)
+    rng = np.random.default_rng(2)
+    pol = AdaptivePolicy(AdaptiveConfig(explore_every=0))
+    assert names(pol.allocate(req, a_fast, rng)) == ("A", "A")
+    ended, running = Job("solve", "A"), [Job("solve", "A")]
+    assert pol.refill(later, running, ended, b_fast, rng) == Job("solve", "A")  # the decision's
+    fresh = AdaptivePolicy(AdaptiveConfig(explore_every=0))
+    assert fresh.refill(later, running, ended, b_fast, rng) == Job("solve", "B")
+    assert names(pol.allocate(req, b_fast, rng)) == ("B", "B")  # the next decision follows
+    assert pol.refill(later, running, ended, b_fast, rng) == Job("solve", "B")
+
+
+def test_an_outlook_cut_at_a_time_keeps_its_curves_up_to_it():
+    look = outlook(_one_fast("A", "B"), ["A", "B"], [("c", 1.0)], T, 8, np.random.default_rng(3))
+    assert look.until(T) is look and look.until(2 * T) is look
+    for t in (0.5, 7.0, float(look.grid[40])):
+        cut = look.until(t)
+        inside = look.grid < t
+        assert cut.grid[-1] == pytest.approx(t) and cut.grid.size == inside.sum() + 1
+        np.testing.assert_array_equal(cut.grid[:-1], look.grid[inside])
+        np.testing.assert_array_equal(cut.log_s[:, :, :-1], look.log_s[:, :, inside])
+        # the new last point lies between its neighbours on the full grid
+        g = int(inside.sum())
+        lo = np.minimum(look.log_s[:, :, g - 1], look.log_s[:, :, g])
+        hi = np.maximum(look.log_s[:, :, g - 1], look.log_s[:, :, g])
+        assert (lo - 1e-12 <= cut.log_s[:, :, -1]).all() and (
+            cut.log_s[:, :, -1] <= hi + 1e-12
+        ).all()
+        p_cut = cut.score(np.asarray([[1, 0], [0, 1]]))[0]
+        p_full = 1.0 - look.no_path(np.asarray([[1, 0], [0, 1]]))[:, g]
+        assert (p_cut <= p_full + 1e-12).all()
+
+
 def test_void_jobs_give_no_sample_and_short_budgets_censor_at_their_budget():
     stats = TimeToSolutionStats()
     req = AllocationRequest(2, 1000.0, ("A", "B"), "c")

@@ -95,3 +95,33 @@ def test_adaptive_gives_its_decision_the_cutoffs_of_heavy_tailed_arms():
     off = make_policy("adaptive:restarts=false")
     off.allocate(req, stats, rng)
     assert "restart_ms" not in off.last_decision
+
+
+def test_adaptive_keeps_an_arms_cutoff_until_its_samples_have_moved_on():
+    """The cutoff search is a quarter of a decision's cost: a decision reuses the cutoff its
+    arm's series gave a few samples ago, and finds it again before it is CUTOFF_REFRESH_SAMPLES
+    behind (here: runs of a new kind keep arriving, and the cutoff a fresh search finds
+    moves up with them; the kept one follows within the bound)."""
+    from metaplanner.policies.adaptive import CUTOFF_REFRESH_SAMPLES
+    from metaplanner.policies.allocation import make_policy
+    from metaplanner.policies.base import AllocationRequest
+    from metaplanner.policies.statistics import StatsConfig, TimeToSolutionStats
+
+    rng = np.random.default_rng(4)
+    stats = TimeToSolutionStats(StatsConfig(forgetting=1.0, max_samples=1000))
+    for x in _heavy(rng, 200):
+        stats.record("A", "ctx", float(x), False)
+    req = AllocationRequest(cores=2, deadline_ms=1000.0, arms=("A", "B"), context="ctx")
+    policy = make_policy("adaptive")
+    step, behind, longest = 8, 0, 0
+    for _ in range(30):
+        slower = 20 + rng.exponential(5.0, step)  # the fast runs' mode moves up
+        for x in np.where(rng.random(step) < 0.85, slower, 300 + rng.exponential(200, step)):
+            stats.record("A", "ctx", float(x), False)
+        policy.allocate(req, stats, rng)
+        fresh = make_policy("adaptive")
+        fresh.allocate(req, stats, rng)
+        kept, found = (p.last_decision.get("restart_ms") for p in (policy, fresh))
+        behind = behind + step if kept != found else 0
+        longest = max(longest, behind)
+    assert 0 < longest < CUTOFF_REFRESH_SAMPLES[1] + step

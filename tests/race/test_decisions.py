@@ -153,3 +153,41 @@ def test_deciding_ahead_takes_a_bounded_share_of_a_core_under_a_flood_of_races()
     # each decision ahead takes >= 2 ms, and the thread pauses DECISION_PAUSE_FACTOR times that
     # after each round (one round may still be under way when the flood ends)
     assert (len(ahead) - 1) * 0.002 * (1 + DECISION_PAUSE_FACTOR) <= elapsed
+
+
+def test_a_refill_of_adaptive_does_not_wait_for_the_decisions_thread():
+    """A core freed mid-race gets its job on the races' thread while the decisions thread may
+    be drawing (holding the policy's lock for milliseconds): adaptive's refill reads only the
+    outlook a decision left whole, so it goes on; a policy that needs the lock waits for it."""
+    d = Decisions(TimeToSolutionStats(), seed=1)
+    adaptive, slow = make_policy("adaptive"), _Slow()
+    rng = np.random.default_rng(0)
+    got: dict[str, Job | None] = {}
+
+    def refill(name: str, policy: PolicyBase) -> threading.Thread:
+        t = threading.Thread(
+            target=lambda: got.__setitem__(
+                name, d.refill(policy, REQ, [Job("solve", "B")], Job("solve", "A"), rng)
+            )
+        )
+        t.start()
+        return t
+
+    try:
+        d.decide(adaptive, REQ, rng)
+        locks = [d._entry(p).lock for p in (adaptive, slow)]
+        for lock in locks:
+            lock.acquire()  # as the thread does while it draws
+        try:
+            fast, waiting = refill("adaptive", adaptive), refill("slow", slow)
+            fast.join(10.0)
+            assert not fast.is_alive() and got["adaptive"] in {Job("solve", a) for a in REQ.arms}
+            waiting.join(0.2)
+            assert waiting.is_alive() and "slow" not in got
+        finally:
+            for lock in locks:
+                lock.release()
+        waiting.join(10.0)
+        assert got["slow"] == Job("solve", "A")  # the default refill: the same arm again
+    finally:
+        d.close()
