@@ -1,5 +1,5 @@
-"""The benchmark commands: `bench`, `bench-checks`, `race-bench`, `bench-repair`,
-`bench-scale`. Argument parsing and printing only; the work is in metaplanner.bench (loaded
+"""The benchmark commands: `bench`, `bench-checks`, `race-bench`, `replay-bench`,
+`bench-repair`, `bench-scale`. Argument parsing and printing only; the work is in metaplanner.bench (loaded
 when a command runs, not with the parser)."""
 
 from __future__ import annotations
@@ -265,6 +265,12 @@ def add_bench_certify(sub: Sub) -> None:
 # -- race-bench -------------------------------------------------------------------------------
 
 
+def _add_scenarios(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "scenarios", nargs="*", help="scenario names or files (default: planar-2link-spheres)"
+    )
+
+
 def cmd_race_bench(args: argparse.Namespace) -> int:
     from metaplanner.bench.races import (
         DEFAULT_POLICIES,
@@ -322,9 +328,7 @@ def add_race_bench(sub: Sub) -> None:
     p = sub.add_parser(
         "race-bench", help="the supervisor with real workers: policies against the baseline"
     )
-    p.add_argument(
-        "scenarios", nargs="*", help="scenario names or files (default: planar-2link-spheres)"
-    )
+    _add_scenarios(p)
     p.add_argument("--suite", choices=["paper"], help="every scenario with a paper table")
     p.add_argument(
         "--policy", action="append", help="a policy (repeatable); default: all the standard ones"
@@ -388,6 +392,129 @@ def add_race_bench(sub: Sub) -> None:
     p.add_argument("--json", help="write the figures as JSON")
     p.add_argument("--plot", help="draw P(path within t) per policy beside equation 2 (PNG)")
     p.set_defaults(func=cmd_race_bench)
+
+
+# -- replay-bench -----------------------------------------------------------------------------
+
+
+def cmd_replay_bench(args: argparse.Namespace) -> int:
+    from metaplanner.bench.replay import (
+        default_policies,
+        format_rows,
+        load_table,
+        measure_table,
+        replay_bench,
+        rows_json,
+    )
+    from metaplanner.cli.daemon import parse_arms
+    from metaplanner.constants import RACE_DEFAULT_ARMS
+
+    out = _out(args.json)
+    try:
+        if args.table:
+            if args.scenarios:
+                raise MetaplannerError("name scenarios or --table, not both")
+            tables = [load_table(Path(f)) for f in args.table]
+        else:
+            arms = parse_arms(args.arms) or RACE_DEFAULT_ARMS
+            tables = []
+            for name in args.scenarios or ["planar-2link-spheres"]:
+                for stream in dict.fromkeys(args.stream or ["random"]):
+                    print(
+                        f"measuring {name} {stream}: {len(arms)} arms x {args.runs_per_arm} "
+                        f"runs x {args.queries} queries",
+                        file=out,
+                        flush=True,
+                    )
+                    tables.append(
+                        measure_table(
+                            name,
+                            stream,
+                            args.queries,
+                            args.seed,
+                            arms,
+                            args.runs_per_arm,
+                            args.deadline_ms,
+                            lambda line: print(line, file=out, flush=True),
+                        )
+                    )
+        if args.save_tables:
+            folder = Path(args.save_tables)
+            folder.mkdir(parents=True, exist_ok=True)
+            for t in tables:
+                _write_json(str(folder / f"{t.scenario}-{t.stream}.json"), t.to_json())
+        docs = []
+        for t in tables:
+            policies = args.policy or default_policies(t.arms)
+            rows = replay_bench(t, policies, args.repeats, args.seed, args.cores, args.lag)
+            print(format_rows(t, rows, args.lag) + "\n", file=out)
+            docs.append(rows_json(t, rows, args.lag))
+    except ValueError as e:
+        raise MetaplannerError(str(e)) from None
+    if args.json:
+        _write_json(args.json, {"replays": docs})
+    return 0
+
+
+def add_replay_bench(sub: Sub) -> None:
+    p = sub.add_parser(
+        "replay-bench",
+        help="the policies alone, raced on measured solve times (no machine noise)",
+        description="Measure each arm on every query of a stream several times in one process "
+        "(or load such a table), then race each policy's cores on those times with the "
+        "supervisor's censoring and statistics: the same work for every policy, and a saved "
+        "table replays to the same figures anywhere (metaplanner/bench/replay.py). No roadmap: rrt+prm and the "
+        "roadmap's share are race-bench's.",
+    )
+    _add_scenarios(p)
+    p.add_argument(
+        "--stream",
+        action="append",
+        choices=list(STREAMS),
+        help="query stream (repeatable; default: random), as race-bench's",
+    )
+    p.add_argument(
+        "--arms", metavar="ARM,ARM,...", help="the arms measured (default: the daemon's portfolio)"
+    )
+    p.add_argument("--queries", type=int, default=100)
+    p.add_argument(
+        "--runs-per-arm",
+        type=int,
+        default=6,
+        help="measured runs of each arm on each query (at least the cores)",
+    )
+    p.add_argument("--deadline-ms", type=float, default=1000.0)
+    p.add_argument("--seed", type=int, default=1, help="the stream's and the replays' seed")
+    p.add_argument(
+        "--policy",
+        action="append",
+        help="a policy (repeatable; default: adaptive, "
+        "each arm alone, the paper's RRT-vis,RRT-cla pair)",
+    )
+    p.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="each policy this many times on the "
+        "same table with fresh statistics, pooled (race-bench's --runs)",
+    )
+    p.add_argument("--cores", type=int, default=2)
+    p.add_argument(
+        "--lag",
+        type=int,
+        default=1,
+        help="each decision used for this many races "
+        "(the supervisor's decisions thread lags 10-20 races under a closed loop)",
+    )
+    p.add_argument(
+        "--table",
+        action="append",
+        metavar="FILE",
+        help="replay a saved table instead of measuring (repeatable)",
+    )
+    p.add_argument("--save-tables", metavar="DIR", help="write the measured tables here")
+    p.add_argument("--json", metavar="FILE", help="write the rows as JSON ('-' for stdout)")
+    p.set_defaults(func=cmd_replay_bench)
 
 
 # -- bench-repair -----------------------------------------------------------------------------
@@ -483,6 +610,7 @@ BENCH_SUBCOMMANDS: list[Callable[[Sub], None]] = [
     add_bench_checks,
     add_bench_certify,
     add_race_bench,
+    add_replay_bench,
     add_bench_repair,
     add_bench_scale,
 ]

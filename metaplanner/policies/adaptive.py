@@ -58,8 +58,13 @@ class AdaptiveConfig:
     thompson: True = decide on posterior draws of the curves; False = on the point estimates
         (equation 2 as printed; it cannot hedge and it can starve arms: for comparison).
     draws: posterior draws the expectation averages over (1 = plain Thompson sampling: one
-        draw, equation 2 on it). 24 keeps the decision's spread of P under ~0.02 at a few
-        ms of Python, which the decisions thread draws ahead of the races.
+        draw, equation 2 on it). 12 (default; 24 before): replay-bench on the saved tables of
+        dfl-door-narrow random and switching, scara-door reachable and switching (100
+        queries, 32 repeats) gave the same pooled p95 with 8, 12 or 24 draws, within
+        +-0.2 ms, and a decision costs about half (1.3 against 2.8 ms of Python): the
+        decisions thread, held to a share of a core, then decides twice as often, and a
+        decision reused for 15 races instead of 5 cost scara-door reachable 11 % of its p95
+        there (bench/replay.py).
     max_enumerated: score every multiset of jobs up to this many; above, build it greedily
         (the objective is submodular, see hedging.py).
     query_aware: True = estimate from the query's own context (this scene configuration and
@@ -107,7 +112,7 @@ class AdaptiveConfig:
     grow_loss: float = 0.02
     roadmap_payoff: float = 2.0
     thompson: bool = True
-    draws: int = 24
+    draws: int = 12
     max_enumerated: int = 256
     query_aware: bool = False
     cautious_start: bool = True

@@ -36,8 +36,10 @@ import numpy as np
 if TYPE_CHECKING:
     from metaplanner.policies.statistics import TimeToSolutionStats
 
-#: Points of the time grid the expected race time is integrated on.
-GRID_POINTS = 96
+#: Points of the time grid the expected race time is integrated on: 15 % apart from GRID_FIRST
+#: to the deadline. 96 (7.5 % apart) cost twice the Python per decision for the same choices
+#: (replay-bench, AdaptiveConfig.draws).
+GRID_POINTS = 48
 #: The grid's first point after 0, as a fraction of the deadline.
 GRID_FIRST = 1e-3
 #: S values are clipped to this before taking logs (S = 0 stays 0 to within 1e-300).

@@ -333,7 +333,7 @@ def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant(
         return sum("A" in names(pol.allocate(req, stats, rng)) for _ in range(50))
 
     assert with_a(1.0) <= 10
-    assert with_a(0.05) >= 45
+    assert with_a(0.05) >= 40
     with pytest.raises(ValueError, match="explore_weight"):
         AdaptiveConfig.parse("explore_weight=0")
 
