@@ -14,6 +14,7 @@ import numpy as np
 
 from metaplanner.policies.base import AllocationRequest, Job, JobOutcome, PolicyBase
 from metaplanner.policies.hedging import (
+    GRID_POINTS,
     Outlook,
     multisets,
     n_multisets,
@@ -58,13 +59,13 @@ class AdaptiveConfig:
     thompson: True = decide on posterior draws of the curves; False = on the point estimates
         (equation 2 as printed; it cannot hedge and it can starve arms: for comparison).
     draws: posterior draws the expectation averages over (1 = plain Thompson sampling: one
-        draw, equation 2 on it). 12 (default; 24 before): replay-bench on the saved tables of
-        dfl-door-narrow random and switching, scara-door reachable and switching (100
-        queries, 32 repeats) gave the same pooled p95 with 8, 12 or 24 draws, within
-        +-0.2 ms, and a decision costs about half (1.3 against 2.8 ms of Python): the
-        decisions thread, held to a share of a core, then decides twice as often, and a
-        decision reused for 15 races instead of 5 cost scara-door reachable 11 % of its p95
-        there (bench/replay.py).
+        draw, equation 2 on it). 24 keeps the decision's spread of P under ~0.02 at about
+        3 ms of Python, which the decisions thread draws ahead of the races. Fewer are
+        cheaper (12 draws on a 48-point grid: 1.2 ms) and, without a roadmap, chose as well
+        (replay-bench on dfl-door-narrow and scara-door tables: pooled p95 within +-0.2 ms),
+        but on vishard10-two-walls random, where the roadmap's share decides, 12 draws on 48
+        points sent fewer races to the map (121 against 207 of 300 won by its queries) and
+        its p95 was 24.8 against 17.7 ms (race-bench --runs 3, ratio 1.40 [1.18, 1.97]).
     max_enumerated: score every multiset of jobs up to this many; above, build it greedily
         (the objective is submodular, see hedging.py).
     query_aware: True = estimate from the query's own context (this scene configuration and
@@ -102,6 +103,8 @@ class AdaptiveConfig:
         = their expected race time capped at the deadline; q in (0, 1) = the time by which
         they have a path with probability q (e.g. 0.95: the p95 the benchmarks judge),
         which a slow tail weighs on where the mean barely moves.
+    grid_points: points of the time grid the curves are drawn and scored on, 0 to the deadline
+        (hedging.GRID_POINTS, 96 by default: 7.5 % apart; see `draws` for 48).
     hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
         own observed hazard; False (default) = flat to the deadline (an arm whose longest
         run was censored at an incumbent's fast time reads as never solving after it).
@@ -112,7 +115,8 @@ class AdaptiveConfig:
     grow_loss: float = 0.02
     roadmap_payoff: float = 2.0
     thompson: bool = True
-    draws: int = 12
+    draws: int = 24
+    grid_points: int = GRID_POINTS
     max_enumerated: int = 256
     query_aware: bool = False
     cautious_start: bool = True
@@ -133,6 +137,8 @@ class AdaptiveConfig:
         w = self.explore_weight
         if not (math.isfinite(w) and w > 0):
             raise ValueError(f"explore_weight must be finite and > 0, got {w!r}")
+        if not 8 <= self.grid_points <= 1000:
+            raise ValueError(f"grid_points must be in [8, 1000], got {self.grid_points!r}")
         if not 1 <= self.draws <= 1000:
             raise ValueError(f"draws must be in [1, 1000], got {self.draws!r}")
         if not (math.isfinite(self.rank_quantile) and 0 <= self.rank_quantile < 1):
@@ -430,6 +436,7 @@ class AdaptivePolicy(PolicyBase):
             nested,
             cfg.explore_weight,
             cfg.hazard_tail,
+            cfg.grid_points,
         )
         miss = self._miss_ms(req)
         if miss is None or cands[-1].kind != "roadmap_query":

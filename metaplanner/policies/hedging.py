@@ -36,10 +36,9 @@ import numpy as np
 if TYPE_CHECKING:
     from metaplanner.policies.statistics import TimeToSolutionStats
 
-#: Points of the time grid the expected race time is integrated on: 15 % apart from GRID_FIRST
-#: to the deadline. 96 (7.5 % apart) cost twice the Python per decision for the same choices
-#: (replay-bench, AdaptiveConfig.draws).
-GRID_POINTS = 48
+#: Points of the time grid the expected race time is integrated on (AdaptiveConfig.grid_points):
+#: 7.5 % apart from GRID_FIRST to the deadline.
+GRID_POINTS = 96
 #: The grid's first point after 0, as a fraction of the deadline.
 GRID_FIRST = 1e-3
 #: S values are clipped to this before taking logs (S = 0 stays 0 to within 1e-300).
@@ -128,11 +127,9 @@ def with_fallback(look: Outlook, query: int, solves: Sequence[int], miss_ms: flo
     return Outlook(look.keys, look.grid, log_s, look.weights)
 
 
-def time_grid(deadline_ms: float) -> np.ndarray:
-    """0, then geometric from GRID_FIRST x deadline to the deadline."""
-    return np.concatenate(
-        ([0.0], np.geomspace(GRID_FIRST * deadline_ms, deadline_ms, GRID_POINTS - 1))
-    )
+def time_grid(deadline_ms: float, points: int = GRID_POINTS) -> np.ndarray:
+    """0, then geometric from GRID_FIRST x deadline to the deadline (`points` in all)."""
+    return np.concatenate(([0.0], np.geomspace(GRID_FIRST * deadline_ms, deadline_ms, points - 1)))
 
 
 def outlook(
@@ -145,6 +142,7 @@ def outlook(
     nested: bool = False,
     prior_weight: float | None = None,
     hazard_tail: bool = False,
+    grid_points: int = GRID_POINTS,
 ) -> Outlook:
     """`draws` joint draws of the candidates' curves, split over the contexts by weight (at
     least one each). rng None: the point estimates, one draw per context (no uncertainty).
@@ -154,8 +152,9 @@ def outlook(
     would make every new configuration re-explore every arm; the broadest context keeps the
     prior (exploration as before). Without it the contexts are alternative regimes, each on
     its own evidence. prior_weight: the optimistic prior atom's weight in the draws (None: the
-    statistics' own); hazard_tail: the draws' tails (statistics.draw_survival_grids)."""
-    grid = time_grid(deadline_ms)
+    statistics' own); hazard_tail: the draws' tails (statistics.draw_survival_grids);
+    grid_points: the time grid's size."""
+    grid = time_grid(deadline_ms, grid_points)
     blocks, weights = [], []
     names = [c for c, _ in contexts]
     for i, (ctx, w) in enumerate(contexts):

@@ -415,7 +415,7 @@ class TimeToSolutionStats:
         and its cost no longer grows with the samples kept (it was 1.6 ms an arm at 488
         samples, a third of a core under a steady query stream). Within an interval its
         censorings count as at risk for all of its events (the actuarial convention), where
-        the per-sample KM drops one that came first: on a grid 15 % apart in time, an
+        the per-sample KM drops one that came first: on a grid 7.5 % apart in time, an
         error of second order. prior_weight: the prior atom's weight for these draws (a
         policy's exploration; None: the configured one). hazard_tail: beyond the last
         observation S goes on falling at the draw's own hazard (weighted solves over weighted

@@ -285,3 +285,22 @@ def test_rank_quantile_breaks_ties_on_the_tail_instead_of_the_mean():
     assert mean[1] < mean[0] and tail[0] < tail[1]
     with pytest.raises(ValueError, match="rank_quantile"):
         AdaptiveConfig.parse("rank_quantile=1")
+
+
+def test_the_time_grid_is_a_knob_and_a_coarser_one_decides_as_the_default():
+    """grid_points sets the grid the curves are drawn and scored on (96 by default): on the
+    broad/narrow regimes 48 points make the same choices, at about the same P."""
+    stats = regime_stats()
+    req = AllocationRequest(2, T, ("A", "B"), "door@new", regimes=(("broad", 1), ("narrow", 1)))
+    got = {}
+    for points in (48, 96):
+        pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, grid_points=points, draws=24))
+        rng = np.random.default_rng(1)
+        got[points] = Counter(names(pol.allocate(req, stats, rng)) for _ in range(10))
+        (basis,) = pol._bases.values()
+        assert basis.look.grid.size == points
+        got[points, "p"] = pol.last_decision["predicted_p_deadline"]
+    assert got[48] == got[96] == {("A", "B"): 10}
+    assert got[48, "p"] == pytest.approx(got[96, "p"], abs=0.05)
+    with pytest.raises(ValueError, match="grid_points"):
+        AdaptiveConfig.parse("grid_points=4")

@@ -346,9 +346,7 @@ def test_grid_draws_per_interval_match_the_per_sample_posterior():
     assert np.all(fast[:, 2] == 0.0)  # the prior atom alone, at prior_ms = 0
     for k, arm in enumerate(("X", "Y")):
         slow = np.asarray([stats.draw_curve(arm, "c", rng).at_many(grid) for _ in range(3000)])
-        # the actuarial convention's difference grows with the intervals: on the product's
-        # grid (15 % apart) it reaches about 0.011 in the mean here
-        np.testing.assert_allclose(fast[:, k].mean(axis=0), slow.mean(axis=0), atol=0.015)
+        np.testing.assert_allclose(fast[:, k].mean(axis=0), slow.mean(axis=0), atol=0.01)
         np.testing.assert_allclose(fast[:, k].std(axis=0), slow.std(axis=0), atol=0.01)
         assert np.all(np.diff(fast[:, k], axis=1) <= 1e-12)  # every draw is a survival curve
 
