@@ -217,13 +217,15 @@ def replay(table: TimeTable, policy: str, seed: int, cores: int = 2, lag: int = 
 
 
 def _with_restarts(runs: np.ndarray, cutoff: float | None, deadline_ms: float) -> float:
-    """When a job that cuts each run at `cutoff` and goes on with the next one has a path
-    (inf: not within the deadline, or its runs ran out)."""
+    """When a job that cuts a run at `cutoff` and goes on with the next one, the cutoff
+    doubled at each cut as the races double it (race/races.py `_cutoff`), has a path (inf:
+    not within the deadline, or its runs ran out)."""
     spent = 0.0
     for t in runs:
         if cutoff is None or t <= cutoff:
             return spent + float(t)
         spent += cutoff
+        cutoff *= 2.0
         if spent >= deadline_ms:
             break
     return math.inf

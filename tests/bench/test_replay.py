@@ -135,3 +135,13 @@ def test_the_command_replays_a_saved_table_to_figures_and_json(tmp_path, capsys)
     path.write_text("{}")
     assert main(argv) == 2
     assert "not a replay table" in capsys.readouterr().err
+
+
+def test_a_replayed_restart_doubles_its_cutoff_as_the_races_do():
+    """Cut at 20 ms, the next run (30 ms) fits the doubled cutoff of 40: a path at 50 ms; with
+    a fixed cutoff it would be cut again. Runs that all go past their cutoffs: no path."""
+    from metaplanner.bench.replay import _with_restarts
+
+    assert _with_restarts(np.array([100.0, 30.0, 5.0]), 20.0, T) == 50.0
+    assert _with_restarts(np.array([100.0, 30.0]), None, T) == 100.0
+    assert _with_restarts(np.array([100.0, 300.0]), 20.0, T) == math.inf
