@@ -22,6 +22,7 @@ overhead and the decisions' CPU beside the workers; race-bench measures those.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from collections import Counter
@@ -32,8 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from metaplanner.bench.stats import Summary
-from metaplanner.policies.allocation import make_policy
+from metaplanner.bench.stats import Summary, paired_ratio_interval
+from metaplanner.bench.tables import text_table
+from metaplanner.policies.allocation import RrtPrmPolicy, make_policy
 from metaplanner.policies.base import AllocationRequest, Job, JobOutcome, record_race
 from metaplanner.policies.statistics import TimeToSolutionStats
 
@@ -136,7 +138,9 @@ def measure_table(
     worlds: dict[int, Any] = {}
     times = np.full((queries, len(specs), runs), np.inf)
     for q, (step, scene) in enumerate(zip(steps, scenes, strict=True)):
-        world = worlds.get(id(scene)) or worlds.setdefault(id(scene), app.world_for(sc, scene))
+        world = worlds.get(id(scene))
+        if world is None:  # one world per regime's scene
+            world = worlds[id(scene)] = app.world_for(sc, scene)
         for a, spec in enumerate(specs):
             for r in range(runs):
                 run_seed = int(np.random.SeedSequence([seed, q, r]).generate_state(1)[0] >> 1)
@@ -170,9 +174,9 @@ def replay(table: TimeTable, policy: str, seed: int, cores: int = 2, lag: int = 
         raise ValueError(
             f"{cores} cores need at least as many runs per arm, the table has {table.runs}"
         )
-    if policy.strip().startswith("rrt+prm"):
-        raise ValueError("rrt+prm races a roadmap, which replay has none of (use race-bench)")
     pol = make_policy(policy)
+    if isinstance(pol, RrtPrmPolicy):
+        raise ValueError("rrt+prm races a roadmap, which replay has none of (use race-bench)")
     rng = np.random.default_rng(seed)
     stats = TimeToSolutionStats()
     req = AllocationRequest(cores, table.deadline_ms, table.arms, table.scenario)
@@ -278,8 +282,6 @@ def oracle_row(table: TimeTable, cores: int, seed: int, draws: int = 64) -> Repl
     known in advance (clairvoyant), charged its race times over `draws` assignments of the
     runs to the jobs. What a policy could gain by telling queries apart; the best single row
     is what it can reach without."""
-    import itertools
-
     if cores > table.runs:
         raise ValueError(f"{cores} cores need at least {cores} runs per arm")
     rng = np.random.default_rng(seed)
@@ -315,9 +317,6 @@ def default_policies(arms: Sequence[str]) -> list[str]:
 
 
 def format_rows(table: TimeTable, rows: Sequence[ReplayRow], lag: int) -> str:
-    from metaplanner.bench.stats import paired_ratio_interval
-    from metaplanner.bench.tables import text_table
-
     head = (
         f"{table.scenario}  stream {table.stream}  ({table.queries} queries x "
         f"{len(rows[0].times_ms) // table.queries if rows else 0} repeats, {table.runs} "

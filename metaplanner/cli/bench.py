@@ -1,6 +1,6 @@
 """The benchmark commands: `bench`, `bench-checks`, `race-bench`, `replay-bench`,
-`bench-repair`, `bench-scale`. Argument parsing and printing only; the work is in metaplanner.bench (loaded
-when a command runs, not with the parser)."""
+`bench-repair`, `bench-scale`. Argument parsing and printing only; the work is in
+metaplanner.bench (loaded when a command runs, not with the parser)."""
 
 from __future__ import annotations
 
@@ -463,8 +463,8 @@ def add_replay_bench(sub: Sub) -> None:
         description="Measure each arm on every query of a stream several times in one process "
         "(or load such a table), then race each policy's cores on those times with the "
         "supervisor's censoring and statistics: the same work for every policy, and a saved "
-        "table replays to the same figures anywhere (metaplanner/bench/replay.py). No roadmap: rrt+prm and the "
-        "roadmap's share are race-bench's.",
+        "table replays to the same figures anywhere (metaplanner/bench/replay.py). No "
+        "roadmap: rrt+prm and the roadmap's share are race-bench's.",
     )
     _add_scenarios(p)
     p.add_argument(

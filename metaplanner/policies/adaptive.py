@@ -370,11 +370,7 @@ class AdaptivePolicy(PolicyBase):
     # -- parts -----------------------------------------------------------------------------
     def _keep_basis(self, req: AllocationRequest, basis: _Basis) -> None:
         """Replaced whole (the races' thread reads it beside the decisions thread)."""
-        key = (*_basis_key(req), req.deadline_ms)
-        self._bases.pop(key, None)
-        self._bases[key] = basis
-        while len(self._bases) > REFILL_BASES:
-            self._bases.pop(next(iter(self._bases)), None)
+        _put_newest(self._bases, (*_basis_key(req), req.deadline_ms), basis, REFILL_BASES)
 
     def _basis(self, req: AllocationRequest) -> _Basis | None:
         """The basis of the shortest deadline that covers the refill's time left."""
@@ -398,11 +394,8 @@ class AdaptivePolicy(PolicyBase):
             hit = cache.get(key)
             lo, hi = CUTOFF_REFRESH_SAMPLES
             if hit is None or not 0 <= n - hit[0] < min(max(lo, hit[0] // 4), hi):
-                tau = restart_cutoff(*stats.observations(arm, ctx), req.deadline_ms)
-                cache.pop(key, None)
-                cache[key] = hit = (n, tau)
-                while len(cache) > CUTOFF_CACHE:
-                    cache.pop(next(iter(cache)), None)
+                hit = (n, restart_cutoff(*stats.observations(arm, ctx), req.deadline_ms))
+                _put_newest(cache, key, hit, CUTOFF_CACHE)
             if hit[1] is not None:
                 out[arm] = round(hit[1], 3)
         return out
@@ -568,6 +561,15 @@ class AdaptivePolicy(PolicyBase):
         victim = int(np.argmax(look.score(without)[0]))
         jobs[victim] = pick
         return str(pick)
+
+
+def _put_newest(cache: dict, key: object, value: object, limit: int) -> None:
+    """Insert as the newest entry, the oldest dropped beyond `limit` (one insert and pops, so
+    a reader on another thread sees the old entry or the new, never a half-made one)."""
+    cache.pop(key, None)
+    cache[key] = value
+    while len(cache) > limit:
+        cache.pop(next(iter(cache)), None)
 
 
 def _basis_key(req: AllocationRequest) -> tuple[object, ...]:

@@ -68,18 +68,18 @@ class Outlook:
         return 1.0 - p_none[:, -1], p_none[:, :-1] @ np.diff(self.grid)
 
     def until(self, t_ms: float) -> Outlook:
-        """The same draws on the grid cut at t_ms, which becomes its last point (log S
+        """The same draws on the grid cut at t_ms > 0, which becomes its last point (log S
         interpolated there): a refill's horizon is the time its race has left."""
         g = self.grid
         if t_ms >= g[-1]:
             return self
-        m = max(1, int(np.searchsorted(g, t_ms, side="left")))  # g[m - 1] < t_ms <= g[m]
+        m = int(np.searchsorted(g, t_ms, side="left"))  # g[m - 1] < t_ms <= g[m] (g[0] = 0)
         frac = (t_ms - g[m - 1]) / (g[m] - g[m - 1])
         lo, hi = self.log_s[:, :, m - 1], self.log_s[:, :, m]
-        last = (lo + max(frac, 0.0) * (hi - lo))[:, :, None]
+        last = (lo + frac * (hi - lo))[:, :, None]
         return Outlook(
             self.keys,
-            np.append(g[:m], max(t_ms, g[m - 1])),
+            np.append(g[:m], t_ms),
             np.concatenate([self.log_s[:, :, :m], last], axis=2),
             self.weights,
         )
