@@ -55,6 +55,10 @@ RATIO_LEVEL = 0.9
 #: Run r of a policy (race-bench --runs) uses seed + RUN_SEED_STEP * r (the baseline's
 #: per-query seeds are seed + i, so the runs' seeds never meet for fewer queries than this).
 RUN_SEED_STEP = 100_003
+#: the unsolved queries a row keeps in the JSON (what each race decided and tried)
+UNSOLVED_KEPT = 20
+#: ... and the report prints, when there are no more than this many
+UNSOLVED_PRINTED = 3
 #: How long --warm-roadmap waits for a policy's background roadmap to be built [s].
 WARM_ROADMAP_TIMEOUT_S = 120.0
 
@@ -67,6 +71,9 @@ class QueryRecord:
     time_ms: float
     planner: str | None
     predicted: float | None = None  # the race's predicted P(path within the deadline)
+    #: a query that ended without a path and was not answered infeasible: what its race
+    #: decided and tried (arm, status, time), for the JSON's `unsolved`
+    missed: dict[str, Any] | None = None
 
 
 def policy_label(policy: str, reachability: bool, tune_prm: bool) -> str:
@@ -110,6 +117,7 @@ def summarize_policy(policy: str, records: list[QueryRecord], deadline_ms: float
         "infeasible": len(infeasible),
         "infeasible_p50_ms": round(float(np.median(infeasible)), 3) if infeasible else None,
         **calibration(records, deadline_ms),
+        "unsolved": [r.missed for r in records if r.missed][:UNSOLVED_KEPT],
     }
 
 
@@ -179,11 +187,27 @@ def run_policy(
             rep = sup.plan(req).result(deadline_ms / 1000.0 + 30)
             # the race's decision, settled after its reply and before this snapshot
             last = sup.snapshot()["counters"]["decisions"]["last"]
-            if last.get("id") == str(i):
+            mine = last.get("id") == str(i)
+            if mine:
                 predicted[str(i)] = last.get("predicted_p_deadline")
+            missed = None
+            if rep.status not in (Status.SOLVED, Status.INFEASIBLE):
+                missed = {
+                    "query": i,
+                    "status": rep.status.value,
+                    "time_ms": round(rep.time_ms, 3),
+                    "decided": last.get("jobs") if mine else None,
+                    "tried": [[t.get("arm"), t.get("status"), t.get("time_ms")] for t in rep.tried],
+                }
             records.append(
                 QueryRecord(
-                    policy, i, rep.status.value, rep.time_ms, rep.planner, predicted.get(str(i))
+                    policy,
+                    i,
+                    rep.status.value,
+                    rep.time_ms,
+                    rep.planner,
+                    predicted.get(str(i)),
+                    missed,
                 )
             )
         snap = sup.snapshot()
@@ -531,6 +555,9 @@ def format_report(result: dict[str, Any]) -> str:
                 lines.append(
                     f"{'':<18} runs cut at their arm's restart cutoff: {p['cutoff_restarts']}"
                 )
+            missed = p.get("unsolved") or []
+            if 0 < len(missed) <= UNSOLVED_PRINTED:
+                lines += [f"{'':<18} {_missed_text(m)}" for m in missed]
         ratios = entry.get("p95_ratios")
         if ratios and ratios["against"]:
             lines.append(
@@ -559,6 +586,13 @@ def format_report(result: dict[str, Any]) -> str:
         f"p50 {o['p50']} ms, p95 {o['p95']} ms",
     ]
     return "\n".join(lines)
+
+
+def _missed_text(m: dict[str, Any]) -> str:
+    """An unsolved query's line: what its race decided and what each job did."""
+    tried = ", ".join(f"{a} {st} {fmt_num(t)}" for a, st, t in m["tried"])
+    decided = f"decided {' + '.join(m['decided'])}; " if m.get("decided") else ""
+    return f"query {m['query']} {m['status']} at {fmt_num(m['time_ms'])} ms: {decided}tried {tried}"
 
 
 def _runs_text(result: dict[str, Any]) -> str:

@@ -177,3 +177,23 @@ def test_pooled_runs_are_summarised_over_every_run_and_their_counters_summed():
     assert extra["times"] == [1.0, 2.0, 3.0, None]
     one, _ = pool_runs("p", [(a, ea)], 100.0)
     assert one == {**a, "p95_by_run": [a["p95_ms"]]}
+
+
+def test_an_unsolved_query_is_reported_with_what_its_race_tried(tmp_path, capsys):
+    """A query that times out is kept in the row's `unsolved` (the JSON) and printed under it:
+    what the race decided and what each job did, so a lost query can be looked into."""
+    out = tmp_path / "race.json"
+    argv = ["race-bench", "vishard10-two-walls", "--policy", "fixed:RRT-cla", "--queries", "2"]
+    argv += ["--stream", "random", "--deadline-ms", "2", "--workers", "1", "--json", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    (entry,) = json.loads(out.read_text())["scenarios"]
+    row = entry["policies"][0]
+    assert row["policy"] == "fixed:RRT-cla" and row["solved"] < 2
+    missed = row["unsolved"]
+    assert len(missed) == 2 - row["solved"]
+    for m in missed:
+        assert m["status"] == "timeout" and m["decided"] == ["RRT-cla"]
+        assert [t[0] for t in m["tried"]][:1] == ["RRT-cla"]
+        assert f"query {m['query']} timeout at" in text
+    assert "decided RRT-cla; tried RRT-cla" in text
