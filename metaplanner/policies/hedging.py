@@ -51,12 +51,15 @@ class Outlook:
 
     keys: the candidates' statistics keys. grid: (G,) times [ms], grid[-1] = deadline.
     log_s: (D, K, G) log S of draw d, candidate k at grid time g. weights: (D,), summing to 1.
+    evidence: the same draws without the optimistic prior atom (statistics'
+    draw_survival_grids_and_evidence), when asked for: what the data alone favour.
     """
 
     keys: tuple[str, ...]
     grid: np.ndarray
     log_s: np.ndarray
     weights: np.ndarray
+    evidence: Outlook | None = None
 
     def score(self, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """For allocations given as counts (A, K): the expected P(path by the deadline) (A,)
@@ -124,7 +127,10 @@ def with_fallback(look: Outlook, query: int, solves: Sequence[int], miss_ms: flo
     later = np.asarray([np.interp(look.grid - miss_ms, look.grid, row, left=1.0) for row in s_b])
     log_s = look.log_s.copy()
     log_s[:, query, :] = np.log(np.maximum(s_q - miss * (1.0 - later), _S_FLOOR))
-    return Outlook(look.keys, look.grid, log_s, look.weights)
+    plain = look.evidence
+    if plain is not None:
+        plain = with_fallback(plain, query, solves, miss_ms)
+    return Outlook(look.keys, look.grid, log_s, look.weights, plain)
 
 
 def time_grid(deadline_ms: float, points: int = GRID_POINTS) -> np.ndarray:
@@ -143,6 +149,7 @@ def outlook(
     prior_weight: float | None = None,
     hazard_tail: bool = False,
     grid_points: int = GRID_POINTS,
+    evidence: bool = False,
 ) -> Outlook:
     """`draws` joint draws of the candidates' curves, split over the contexts by weight (at
     least one each). rng None: the point estimates, one draw per context (no uncertainty).
@@ -153,9 +160,10 @@ def outlook(
     prior (exploration as before). Without it the contexts are alternative regimes, each on
     its own evidence. prior_weight: the optimistic prior atom's weight in the draws (None: the
     statistics' own); hazard_tail: the draws' tails (statistics.draw_survival_grids);
-    grid_points: the time grid's size."""
+    grid_points: the time grid's size; evidence: also the same draws without the prior atom
+    (`Outlook.evidence`; with rng None, the point estimates serve as both)."""
     grid = time_grid(deadline_ms, grid_points)
-    blocks, weights = [], []
+    blocks, plain, weights = [], [], []
     names = [c for c, _ in contexts]
     for i, (ctx, w) in enumerate(contexts):
         if nested:
@@ -169,15 +177,19 @@ def outlook(
             block = np.asarray(
                 [stats.curve(k, c).at_many(grid) for k, c in zip(keys, where, strict=True)]
             )[None]
+            seen = block
         else:
             n = max(1, round(draws * w))
-            block = stats.draw_survival_grids(
+            block, seen = stats.draw_survival_grids_and_evidence(
                 list(zip(keys, where, strict=True)), grid, n, rng, prior_weight, hazard_tail
             )
         blocks.append(np.log(np.maximum(block, _S_FLOOR)))
+        plain.append(np.log(np.maximum(seen, _S_FLOOR)))
         weights += [w / n] * n
     wts = np.asarray(weights)
-    return Outlook(tuple(keys), grid, np.concatenate(blocks), wts / wts.sum())
+    wts = wts / wts.sum()
+    ev = Outlook(tuple(keys), grid, np.concatenate(plain), wts) if evidence else None
+    return Outlook(tuple(keys), grid, np.concatenate(blocks), wts, ev)
 
 
 def multisets(n_options: int, size: int, limited: Sequence[int] = ()) -> np.ndarray:

@@ -24,6 +24,9 @@ from typing import Literal
 
 import numpy as np
 
+#: hazard tails (draw_survival_grids): the pooled hazard's weight in each arm's tail, in solves
+TAIL_PRIOR_EVENTS = 1.0
+
 __all__ = [
     "Sample",
     "SeriesState",
@@ -404,6 +407,20 @@ class TimeToSolutionStats:
         prior_weight: float | None = None,
         hazard_tail: bool = False,
     ) -> np.ndarray:
+        """The draws of `draw_survival_grids_and_evidence`, the optimistic prior's included."""
+        return self.draw_survival_grids_and_evidence(
+            pairs, grid, n, rng, prior_weight, hazard_tail
+        )[0]
+
+    def draw_survival_grids_and_evidence(
+        self,
+        pairs: Sequence[tuple[str, str]],
+        grid: np.ndarray,
+        n: int,
+        rng: np.random.Generator,
+        prior_weight: float | None = None,
+        hazard_tail: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """`n` posterior draws of S on an increasing `grid` for each (arm, context) pair at
         once (n, len(pairs), len(grid)): the Dirichlet-weighted KM of `draw_curve`, read at
         the grid's points only (the hedging objective needs dozens of draws of every arm per
@@ -420,8 +437,15 @@ class TimeToSolutionStats:
         policy's exploration; None: the configured one). hazard_tail: beyond the last
         observation S goes on falling at the draw's own hazard (weighted solves over weighted
         time observed, the prior atom left out; a bin's time is its weight times its samples'
-        mean duration) instead of staying flat: an arm censored at an incumbent's fast times
-        is then "slower than those", not "never"."""
+        mean duration) instead of staying flat, shrunk toward the pairs' pooled hazard by
+        TAIL_PRIOR_EVENTS solves' worth: an arm censored at an incumbent's fast times is then
+        "slower than those", not "never", and one never seen to solve (a roadmap query
+        cancelled twice in its first races) falls like the others beyond its last
+        observation, until its own runs say otherwise.
+
+        Returns the draws and, from the same weights, the draws without the prior atom (the
+        evidence alone: an untried arm never solves in them), which tell an allocation the
+        data favour from one the optimism of exploration does."""
         cfg = self.config
         grid = np.asarray(grid, dtype=float)
         g = grid.size
@@ -452,24 +476,33 @@ class TimeToSolutionStats:
         w = np.zeros((n, *alpha.shape))
         live = np.flatnonzero(alpha.ravel() > 0)
         w.reshape(n, -1)[:, live] = rng.gamma(np.broadcast_to(alpha.ravel()[live], (n, live.size)))
-        events = w[:, :, : g + 1].copy()
+        seen_events = w[:, :, : g + 1]
+        events = seen_events.copy()
         events[:, :, atom_bin] += w[:, :, -1]
-        total = events + w[:, :, g + 1 : 2 * g + 2]
-        at_risk = np.cumsum(total[:, :, ::-1], axis=2)[:, :, ::-1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            factors = np.where(events > 0, 1.0 - events / at_risk, 1.0)
-        out = np.cumprod(np.clip(factors, 0.0, 1.0), axis=2)[:, :, :g]
+        out = _km_on_grid(events, w[:, :, g + 1 : 2 * g + 2], g)
+        plain = _km_on_grid(seen_events, w[:, :, g + 1 : 2 * g + 2], g)
         if hazard_tail:
             real = w[:, :, : 2 * g + 2]
             solved = real[:, :, : g + 1].sum(axis=2)
             exposure = (real * mean_d[None]).sum(axis=2)
+            # the pairs' pooled hazard (their expected weights) is each tail's prior, worth
+            # TAIL_PRIOR_EVENTS solves: an arm only ever cut short by a faster rival is then
+            # "like the others after that", not "never" (no solve anywhere: no prior)
+            seen = alpha[:, : 2 * g + 2]
+            pooled_exposure = float((seen * mean_d).sum())
+            pooled = float(seen[:, : g + 1].sum()) / pooled_exposure if pooled_exposure else 0.0
+            if pooled > 0:
+                solved = solved + TAIL_PRIOR_EVENTS
+                exposure = exposure + TAIL_PRIOR_EVENTS / pooled
             with np.errstate(divide="ignore", invalid="ignore"):
                 rate = np.where(exposure > 0, solved / exposure, 0.0)
             beyond = np.maximum(grid[None, :] - last[:, None], 0.0)
-            out = out * np.exp(-rate[:, :, None] * beyond[None])
+            falls = np.exp(-rate[:, :, None] * beyond[None])
+            out, plain = out * falls, plain * falls
         if prior_only.any():  # the prior atom alone: S = 0 from prior_ms on, in every draw
             out[:, prior_only] = np.where(grid < cfg.prior_ms, 1.0, 0.0)
-        return out
+            plain[:, prior_only] = 1.0  # no evidence: never
+        return out, plain
 
     def draw_survival(self, arm: str, context: str, t_ms: float, rng: np.random.Generator) -> float:
         """One posterior draw of S(t_ms) (see `draw_curve`)."""
@@ -594,3 +627,12 @@ class TimeToSolutionStats:
 
 def _finite_or_none(x: float) -> float | None:
     return round(x, 4) if math.isfinite(x) else None
+
+
+def _km_on_grid(events: np.ndarray, censored: np.ndarray, g: int) -> np.ndarray:
+    """Kaplan-Meier on the grid's bins from drawn weights (n, pairs, g + 1): S at the grid's
+    g points (the actuarial convention, draw_survival_grids)."""
+    at_risk = np.cumsum((events + censored)[:, :, ::-1], axis=2)[:, :, ::-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        factors = np.where(events > 0, 1.0 - events / at_risk, 1.0)
+    return np.cumprod(np.clip(factors, 0.0, 1.0), axis=2)[:, :, :g]

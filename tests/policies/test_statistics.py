@@ -328,6 +328,30 @@ def test_a_hazard_tail_continues_the_drawn_curves_at_the_arms_own_rate():
         assert np.all(never[:, 3:] == never[:, [2]])
 
 
+def test_a_hazard_tail_of_an_arm_never_seen_to_solve_falls_at_the_pooled_rate():
+    """Drawn beside an arm that solves (the same decision's pairs), an arm whose two runs were
+    cancelled at 2 and 3 ms reads flat ("never solves") without the hazard tail, and with it
+    falls beyond 3 ms at about the pooled hazard (one prior solve per pooled mean time) plus
+    its own exposure: like the others, a little slower, until its own runs say otherwise."""
+    stats = TimeToSolutionStats(NO_FORGETTING)
+    fill(stats, [10.0] * 40, [False] * 40)  # X: 40 solves at 10 ms, pooled hazard 1 / 10 ms
+    fill(stats, [2.0, 3.0], [True, True], arm="M")
+    grid = np.asarray([0.0, 3.0, 13.0, 50.0, 1000.0])
+    pairs = [("X", "c"), ("M", "c")]
+    flat = stats.draw_survival_grids(pairs, grid, 256, np.random.default_rng(1), 0.25)[:, 1]
+    tail = stats.draw_survival_grids(pairs, grid, 256, np.random.default_rng(1), 0.25, True)
+    m = tail[:, 1]
+    np.testing.assert_allclose(m[:, :2], flat[:, :2])
+    assert np.all(flat[:, 2:] == flat[:, [1]])  # flat: after 3 ms, never
+    # rate = 1 / (pooled 10 ms + its own 5 ms observed, Dirichlet-weighted): 10 ms on,
+    # about exp(-10 / 15) = 0.51 stays unsolved, never less than exp(-10 / 10)
+    ratio = m[:, 2] / m[:, 1]
+    assert 0.45 < np.median(ratio) < 0.6 and np.all((ratio > np.exp(-1.0)) & (ratio < 0.9))
+    assert np.median(m[:, 4]) < 1e-6
+    alone = stats.draw_survival_grids([("M", "c")], grid, 16, np.random.default_rng(2), 0.25, True)
+    assert np.all(alone[:, 0, 2:] == alone[:, 0, [1]])  # no solve anywhere: no rate to go on
+
+
 def test_grid_draws_per_interval_match_the_per_sample_posterior():
     """draw_survival_grids draws one Gamma per grid interval (the sum of the samples' Gamma
     weights): on the grid its draws have the distribution of the per-sample Dirichlet KM
