@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
@@ -22,7 +22,7 @@ from metaplanner.policies.hedging import (
     quantile_times,
     with_fallback,
 )
-from metaplanner.policies.restarts import restart_cutoff
+from metaplanner.policies.restarts import RESTART_MIN_AT_RISK, restart_cutoff
 
 if TYPE_CHECKING:
     from metaplanner.policies.statistics import TimeToSolutionStats
@@ -38,6 +38,8 @@ MISS_WINDOW = 32
 CUTOFF_REFRESH_SAMPLES = (8, 64)
 #: Cutoffs kept (an arm per context and deadline; the least recently found go first).
 CUTOFF_CACHE = 256
+#: The cutoff cache's key for every arm's samples pooled (an arm with too few of its own).
+POOLED_ARMS = "*"
 #: Requests whose latest decision's outlook is kept for the refills (query-aware contexts
 #: make a request per kind of query; the least recently decided goes first).
 REFILL_BASES = 64
@@ -106,8 +108,16 @@ class AdaptiveConfig:
     grid_points: points of the time grid the curves are drawn and scored on, 0 to the deadline
         (hedging.GRID_POINTS, 96 by default: 7.5 % apart; see `draws` for 48).
     hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
-        own observed hazard; False (default) = flat to the deadline (an arm whose longest
-        run was censored at an incumbent's fast time reads as never solving after it).
+        own observed hazard, shrunk toward the decision's arms' pooled hazard (one solve's
+        worth, statistics.TAIL_PRIOR_EVENTS); False (default) = flat to the deadline (an arm
+        whose longest run was censored at an incumbent's fast time reads as never solving
+        after it).
+    explore_once: True (default) = a decision that the optimistic prior or the exploration
+        floor steered off what the evidence alone favours (the same draws without the prior
+        atom) explores in the first race that takes it; the races that reuse it before the
+        decisions thread draws the next (race/decisions.py: one decision served 4-15 races
+        in a row under a closed loop) get the evidence's allocation (`reuse_jobs`). False =
+        every race that takes it repeats the exploration.
     """
 
     explore_every: int = 25
@@ -126,6 +136,7 @@ class AdaptiveConfig:
     rank_quantile: float = 0.0
     restarts: bool = True
     query_fallback: bool = True
+    explore_once: bool = True
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -252,6 +263,8 @@ class AdaptivePolicy(PolicyBase):
         # (arm, context, deadline) -> (its series' recorded count, cutoff or None)
         self._cutoff_cache: dict[tuple[str, str, float], tuple[int, float | None]] = {}
         self.last_decision: dict[str, object] = {}
+        #: the jobs for the races that reuse the last decision (explore_once; None: its own)
+        self.reuse_jobs: tuple[Job, ...] | None = None
 
     def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
         for o in outcomes:
@@ -264,6 +277,7 @@ class AdaptivePolicy(PolicyBase):
         self, req: AllocationRequest, stats: TimeToSolutionStats, rng: np.random.Generator
     ) -> list[Job]:
         cfg = self.config
+        self.reuse_jobs = None
         if not req.arms:  # only a ready roadmap (the request guarantees one)
             assert req.roadmap_arm is not None
             jobs = [Job("roadmap_query", req.roadmap_arm)]
@@ -314,6 +328,8 @@ class AdaptivePolicy(PolicyBase):
             draws=len(look.weights),
             contexts={c: round(w, 3) for c, w in self._contexts(req, stats)},
         )
+        if not grow:
+            self._plan_reuse(req, jobs, cands, look, evidence, rng, decision)
         miss = self._miss_ms(req)
         if miss is not None and req.roadmap_arm:
             decision["query_miss_ms"] = round(miss, 3)
@@ -368,6 +384,38 @@ class AdaptivePolicy(PolicyBase):
         return cands[k]
 
     # -- parts -----------------------------------------------------------------------------
+    def _plan_reuse(
+        self,
+        req: AllocationRequest,
+        jobs: Sequence[Job],
+        cands: Sequence[Job],
+        look: Outlook,
+        evidence: _Evidence,
+        rng: np.random.Generator,
+        decision: dict[str, object],
+    ) -> None:
+        """explore_once: where the evidence alone (the draws without the prior atom) favours
+        other jobs than the decision's, those are the reusing races' (`reuse_jobs`, and
+        `reused` in the decision, scored on the decision's draws). Not before an arm has
+        solved (a cold start explores in every race) nor where the map's growth was chosen."""
+        plain = look.evidence
+        if plain is None or not evidence.proven.any():
+            return
+        q = len(req.arms) if req.roadmap_arm and req.roadmap_ready else None
+        best = self._best(plain, req.cores, q, evidence, rng, len(req.arms))
+        if best.p <= 0.0:
+            return
+        counts = np.asarray(best.counts)[None, :]
+        if np.array_equal(counts, _counts(jobs, cands)):
+            return
+        self.reuse_jobs = tuple(_jobs(best.counts, cands))
+        p, t = (float(v[0]) for v in look.score(counts))
+        decision["reused"] = {
+            "jobs": [str(j) for j in self.reuse_jobs],
+            "predicted_p_deadline": round(p, 6),
+            "expected_ms": round(t, 3),
+        }
+
     def _keep_basis(self, req: AllocationRequest, basis: _Basis) -> None:
         """Replaced whole (the races' thread reads it beside the decisions thread)."""
         _put_newest(self._bases, (*_basis_key(req), req.deadline_ms), basis, REFILL_BASES)
@@ -383,22 +431,56 @@ class AdaptivePolicy(PolicyBase):
     def _cutoffs(self, req: AllocationRequest, stats: TimeToSolutionStats) -> dict[str, float]:
         """Each arm's restart cutoff [ms] where one pays within the request's deadline, from
         the narrowest of the request's contexts that has its samples (for the refills too,
-        whichever arm they run); found again as CUTOFF_REFRESH_SAMPLES says."""
+        whichever arm they run); found again as CUTOFF_REFRESH_SAMPLES says. An arm with
+        fewer than RESTART_MIN_AT_RISK samples there (untried, or run only in a few races)
+        gets the cutoff of every arm's samples pooled, in the pooled context: a run of an
+        arm nothing is known of is taken for a run of the portfolio's. Without it a cold
+        start's race of two such arms ran to its deadline: on vishard10 a second race
+        anchored on RRT-cla, which had won the first, timed out beside an untried RRT-vis,
+        where every other policy solved that query in 20 ms."""
         out = {}
-        cache = self._cutoff_cache
+        pooled: tuple[float | None] | None = None  # found when first needed
         for arm in req.arms:
             ctx = next((c for c in (req.context, *req.fallbacks) if stats.has_data(arm, c)), None)
-            if ctx is None:
-                continue
-            key, n = (arm, ctx, req.deadline_ms), stats.recorded(arm, ctx)
-            hit = cache.get(key)
-            lo, hi = CUTOFF_REFRESH_SAMPLES
-            if hit is None or not 0 <= n - hit[0] < min(max(lo, hit[0] // 4), hi):
-                hit = (n, restart_cutoff(*stats.observations(arm, ctx), req.deadline_ms))
-                _put_newest(cache, key, hit, CUTOFF_CACHE)
-            if hit[1] is not None:
-                out[arm] = round(hit[1], 3)
+            if ctx is not None and sum(stats.counts(arm, ctx)) >= RESTART_MIN_AT_RISK:
+                tau = self._cutoff(
+                    (arm, ctx, req.deadline_ms),
+                    stats.recorded(arm, ctx),
+                    lambda a=arm, c=ctx: stats.observations(a, c),
+                    req.deadline_ms,
+                )
+            else:
+                if pooled is None:
+                    pooled = (self._pooled_cutoff(req, stats),)
+                tau = pooled[0]
+            if tau is not None:
+                out[arm] = round(tau, 3)
         return out
+
+    def _pooled_cutoff(self, req: AllocationRequest, stats: TimeToSolutionStats) -> float | None:
+        ctx = req.pooled_context
+
+        def observations() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            parts = [stats.observations(a, ctx) for a in req.arms]
+            return tuple(np.concatenate([p[i] for p in parts]) for i in range(3))  # type: ignore[return-value]
+
+        n = sum(stats.recorded(a, ctx) for a in req.arms)
+        return self._cutoff((POOLED_ARMS, ctx, req.deadline_ms), n, observations, req.deadline_ms)
+
+    def _cutoff(
+        self,
+        key: tuple[str, str, float],
+        recorded: int,
+        observations: Callable[[], tuple[np.ndarray, np.ndarray, np.ndarray]],
+        deadline_ms: float,
+    ) -> float | None:
+        """A cutoff from the cache, found again once `recorded` has moved on enough."""
+        hit = self._cutoff_cache.get(key)
+        lo, hi = CUTOFF_REFRESH_SAMPLES
+        if hit is None or not 0 <= recorded - hit[0] < min(max(lo, hit[0] // 4), hi):
+            hit = (recorded, restart_cutoff(*observations(), deadline_ms))
+            _put_newest(self._cutoff_cache, key, hit, CUTOFF_CACHE)
+        return hit[1]
 
     @staticmethod
     def _candidates(req: AllocationRequest) -> list[Job]:
@@ -430,6 +512,7 @@ class AdaptivePolicy(PolicyBase):
             cfg.explore_weight,
             cfg.hazard_tail,
             cfg.grid_points,
+            cfg.explore_once,
         )
         miss = self._miss_ms(req)
         if miss is None or cands[-1].kind != "roadmap_query":

@@ -255,6 +255,9 @@ class PolicyBase:
     #: whether its refill must wait while the decisions thread uses it (False: its refill
     #: reads only state that thread replaces whole)
     refill_locks: bool = True
+    #: the jobs for the races that reuse the decision `allocate` just returned, when they
+    #: differ from its own (race/decisions.py; adaptive's explore_once); None: the same
+    reuse_jobs: tuple[Job, ...] | None = None
 
     def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
         return None

@@ -11,7 +11,10 @@ replica of the statistics (the same records, in the same order), for the request
 decision a race has used: never more decisions than races. So decisions lag the
 statistics by the races that end while one is drawn, and under a flood of queries one
 decision serves several races in a row: Thompson sampling in batches, as with delayed
-feedback. The thread draws at most one decision per DECISION_PAUSE_FACTOR times its own cost,
+feedback. A decision that explores (PolicyBase.reuse_jobs names other jobs for its reuse:
+adaptive's explore_once) explores in the first race that takes it; the races that reuse it
+get what the evidence alone favours, so one optimistic draw is not repeated 4-15 times
+before anything it taught is recorded. The thread draws at most one decision per DECISION_PAUSE_FACTOR times its own cost,
 so it never takes more than a share of a core from the workers (9 %: at 25 % it slowed the
 races it ran beside more than fresher decisions sped them up, constants.py); the policy's
 `explore_every` then counts decisions, not queries. The first race of a request that has no
@@ -75,6 +78,8 @@ class _Decision:
     epoch: int  # how many races the statistics it was drawn from had recorded
     asked: float  # monotonic: when a race last asked for a decision of this request
     taken: bool  # a race has used this very decision
+    #: what the races after the first that take it get (PolicyBase.reuse_jobs), with its info
+    then: tuple[tuple[Job, ...], dict[str, Any]] | None = None
 
 
 class Decisions:
@@ -145,14 +150,16 @@ class Decisions:
             if d is not None:
                 self._latest.setdefault(key, d)  # (a kin's: the thread draws this one's own)
                 self.reused += d.taken
+                jobs, info = d.then if d.taken and d.then else (d.jobs, d.info)
                 d.taken, d.asked = True, time.monotonic()
-                self.last = d.info
-                return list(d.jobs)
+                self.last = info
+                return list(jobs)
         with e.lock:
             t0 = time.perf_counter()
             jobs = policy.allocate(req, self.stats, rng)
             e.costs.append((time.perf_counter() - t0) * 1000)
             own = _own_info(policy)
+            then = _then(policy, own)
             if own is not None:
                 self.last = own
             else:
@@ -167,7 +174,7 @@ class Decisions:
             e.ahead = True
             self._start_thread()
             self._latest[key] = _Decision(
-                tuple(jobs), self.last, self._epoch, time.monotonic(), True
+                tuple(jobs), self.last, self._epoch, time.monotonic(), True, then
             )
         return jobs
 
@@ -224,7 +231,7 @@ class Decisions:
         if not kin:
             return None
         d = max(kin, key=lambda d: d.epoch)
-        return _Decision(d.jobs, d.info, d.epoch, d.asked, False)
+        return _Decision(d.jobs, d.info, d.epoch, d.asked, False, d.then)
 
     @property
     def size(self) -> int:
@@ -295,11 +302,12 @@ class Decisions:
                 with e.lock:
                     jobs = e.policy.allocate(key[1], self._replica, self._rng)
                     info = _info(e.policy, key[1], jobs, self._replica)
+                    then = _then(e.policy, info)
             except Exception:
                 log.exception("policy %s: a decision ahead failed", e.policy.name)
                 continue
             spent += time.perf_counter() - t0
-            self._latest[key] = _Decision(tuple(jobs), info, epoch, d.asked, False)
+            self._latest[key] = _Decision(tuple(jobs), info, epoch, d.asked, False, then)
             self.drawn_ahead += 1
         return time.perf_counter() + DECISION_PAUSE_FACTOR * spent
 
@@ -315,6 +323,18 @@ def _own_info(policy: PolicyBase) -> dict[str, Any] | None:
     if isinstance(own, dict) and "predicted_p_deadline" in own:
         return {**own, "policy": policy.name}
     return None
+
+
+def _then(
+    policy: PolicyBase, info: dict[str, Any] | None
+) -> tuple[tuple[Job, ...], dict[str, Any]] | None:
+    """The jobs and info of the races that reuse the decision the policy just made, if it
+    names other jobs for them (adaptive's explore_once; its lock held)."""
+    reuse = policy.reuse_jobs
+    if not reuse or info is None or not isinstance(info.get("reused"), dict):
+        return None
+    plain = {k: v for k, v in info.items() if k != "reused"}
+    return tuple(reuse), {**plain, **info["reused"], "forced_exploration": None, "reuse": True}
 
 
 def _info(

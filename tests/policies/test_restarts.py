@@ -91,10 +91,44 @@ def test_adaptive_gives_its_decision_the_cutoffs_of_heavy_tailed_arms():
     policy = make_policy("adaptive")
     policy.allocate(req, stats, rng)
     cutoffs = policy.last_decision["restart_ms"]
-    assert set(cutoffs) == {"A"} and RESTART_MIN_MS <= cutoffs["A"] < 40.0
+    # B is memoryless (no cutoff pays); C, untried, gets the cutoff of A's and B's runs pooled
+    assert set(cutoffs) == {"A", "C"} and RESTART_MIN_MS <= cutoffs["A"] < 40.0
+    pooled = [stats.observations(a, "ctx") for a in ("A", "B")]
+    both = [np.concatenate([p[i] for p in pooled]) for i in range(3)]
+    assert cutoffs["C"] == round(restart_cutoff(*both, 1000.0), 3) != cutoffs["A"]
     off = make_policy("adaptive:restarts=false")
     off.allocate(req, stats, rng)
     assert "restart_ms" not in off.last_decision
+
+
+def test_an_arm_with_few_runs_of_its_own_is_cut_as_the_portfolios_runs_would_be():
+    """A cold start's race of arms with a handful of runs each ran to its deadline (vishard10:
+    RRT-cla, proven by one win, beside an untried RRT-vis). An arm with fewer than
+    RESTART_MIN_AT_RISK samples gets the pooled samples' cutoff; from that many on, its own
+    (here: none, its few runs being steady)."""
+    from metaplanner.policies.allocation import make_policy
+    from metaplanner.policies.base import AllocationRequest
+    from metaplanner.policies.restarts import RESTART_MIN_AT_RISK
+    from metaplanner.policies.statistics import StatsConfig, TimeToSolutionStats
+
+    rng = np.random.default_rng(6)
+    stats = TimeToSolutionStats(StatsConfig(forgetting=1.0, max_samples=1000))
+    for x in _heavy(rng, 120):
+        stats.record("A", "ctx", float(x), False)
+    req = AllocationRequest(cores=2, deadline_ms=1000.0, arms=("A", "B"), context="ctx")
+
+    def b_cutoff() -> float | None:
+        policy = make_policy("adaptive")
+        policy.allocate(req, stats, rng)
+        return policy.last_decision.get("restart_ms", {}).get("B")
+
+    assert b_cutoff() == round(restart_cutoff(*stats.observations("A", "ctx"), 1000.0), 3)
+    for _ in range(RESTART_MIN_AT_RISK - 1):  # a few steady runs: still the pooled cutoff
+        stats.record("B", "ctx", float(rng.uniform(30.0, 32.0)), False)
+    assert b_cutoff() is not None
+    for _ in range(40):
+        stats.record("B", "ctx", float(rng.uniform(30.0, 32.0)), False)
+    assert b_cutoff() is None  # its own runs: all about 31 ms, a restart would cost a run
 
 
 def test_adaptive_keeps_an_arms_cutoff_until_its_samples_have_moved_on():

@@ -191,3 +191,34 @@ def test_a_refill_of_adaptive_does_not_wait_for_the_decisions_thread():
         assert got["slow"] == Job("solve", "A")  # the default refill: the same arm again
     finally:
         d.close()
+
+
+def test_a_decision_that_explores_does_so_once_and_its_reuse_follows_the_evidence():
+    """A has solved 30 times, C never ran: the optimistic prior makes C worth a core beside A
+    (a cold arm is explored next to a proven one). The race that takes the decision first
+    explores C; the races that reuse it before the next decision get A on both cores, what
+    the evidence alone favours (explore_once), with its own prediction; with explore_once
+    off every race repeats the exploration."""
+    stats = TimeToSolutionStats()
+    rng = np.random.default_rng(3)
+    for t in rng.lognormal(np.log(10.0), 0.5, 30):
+        stats.record("A", "ctx", float(t), False)
+    req = AllocationRequest(cores=2, deadline_ms=1000.0, arms=("A", "C"), context="ctx")
+
+    def races(spec: str) -> tuple[list[tuple[str, ...]], list[dict]]:
+        d = Decisions(stats, seed=1)
+        pol = make_policy(spec)
+        got, infos = [], []
+        for _ in range(4):  # nothing is recorded: the same decision serves every race
+            got.append(tuple(sorted(j.arm for j in d.decide(pol, req, rng))))
+            infos.append(d.last)
+        d.close()
+        return got, infos
+
+    once, infos = races("adaptive")
+    assert once == [("A", "C"), ("A", "A"), ("A", "A"), ("A", "A")]
+    assert infos[0]["jobs"] == ["A", "C"] and infos[0]["reused"]["jobs"] == ["A", "A"]
+    assert infos[1]["jobs"] == ["A", "A"] and infos[1]["reuse"] is True
+    assert infos[1]["predicted_p_deadline"] == infos[0]["reused"]["predicted_p_deadline"]
+    repeated, _ = races("adaptive:explore_once=false")
+    assert repeated == [("A", "C")] * 4
