@@ -590,7 +590,7 @@ def format_report(result: dict[str, Any]) -> str:
 
 def _missed_text(m: dict[str, Any]) -> str:
     """An unsolved query's line: what its race decided and what each job did."""
-    tried = ", ".join(f"{a} {st} {fmt_num(t)}" for a, st, t in m["tried"])
+    tried = ", ".join(f"{a} {st or 'running'} {fmt_num(t)}" for a, st, t in m["tried"])
     decided = f"decided {' + '.join(m['decided'])}; " if m.get("decided") else ""
     return f"query {m['query']} {m['status']} at {fmt_num(m['time_ms'])} ms: {decided}tried {tried}"
 
