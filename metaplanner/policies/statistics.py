@@ -273,10 +273,24 @@ class TimeToSolutionStats:
             self.clear_context(next(iter(self._arms)))
         clock = self._context_clock.get(context, 0) + 1
         self._context_clock[context] = clock
+        stamp = clock if self.config.scope == "context" else s.total_recorded + 1
         s.samples.append(sample)
-        s.clocks.append(clock if self.config.scope == "context" else s.total_recorded + 1)
+        s.clocks.append(stamp)
         s.total_recorded += 1
-        s._curve = s._arrays = s._exported = None
+        # the arrays follow the deques in C (a copy of at most max_samples numbers) instead
+        # of being rebuilt from the samples' objects: that rebuild was a quarter of a
+        # decision's time when every series it reads had a new sample since the last
+        arrays = s._arrays
+        if arrays is not None:
+            kept = s.samples.maxlen or len(s.samples)
+            arrays = tuple(
+                np.append(a, v)[-kept:]
+                for a, v in zip(arrays, (sample.duration_ms, sample.censored, stamp), strict=True)
+            )
+            for a in arrays:
+                a.flags.writeable = False
+        s._arrays = arrays  # type: ignore[assignment]
+        s._curve = s._exported = None
         return sample
 
     def clear_context(self, context: str) -> None:

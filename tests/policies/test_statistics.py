@@ -453,3 +453,27 @@ def test_an_export_copies_only_the_series_recorded_into_since_the_last():
     changed = {k for k in first if again[k] is not first[k]}
     assert changed == {("fast", "scene@a")}
     assert again[("fast", "scene@a")].samples[-1].duration_ms == 2.0
+
+
+@pytest.mark.parametrize("scope", ["context", "arm"])
+def test_the_arrays_kept_beside_each_series_match_a_fresh_build(scope):
+    """A series' arrays follow its samples as they are recorded (past max_samples too), read
+    between recordings as a decision reads them: the same durations, flags and forgetting
+    weights as a statistics object that recorded the same runs and built them once."""
+    rng = np.random.default_rng(9)
+    cfg = StatsConfig(forgetting=0.97, max_samples=50, scope=scope)
+    read, fresh = TimeToSolutionStats(cfg), TimeToSolutionStats(cfg)
+    for i in range(230):
+        arm = ("X", "Y")[int(rng.integers(2))]
+        d, c = float(rng.exponential(10.0)), bool(rng.random() < 0.3)
+        read.record(arm, "c", d, c)
+        fresh.record(arm, "c", d, c)
+        if i % 3 == 0:
+            read.observations("X", "c"), read.observations("Y", "c")  # built, then followed
+    for arm in ("X", "Y"):
+        got, want = read.observations(arm, "c"), fresh.observations(arm, "c")
+        assert len(got[0]) == 50
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+        assert not (got[0].flags.writeable or got[1].flags.writeable)  # shared: read-only
+        assert [x.duration_ms for x in read.samples(arm, "c")] == list(got[0])
