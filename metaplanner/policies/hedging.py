@@ -52,7 +52,7 @@ class Outlook:
     keys: the candidates' statistics keys. grid: (G,) times [ms], grid[-1] = deadline.
     log_s: (D, K, G) log S of draw d, candidate k at grid time g. weights: (D,), summing to 1.
     evidence: the same draws without the optimistic prior atom (statistics'
-    draw_survival_grids_and_evidence), when asked for: what the data alone favour.
+    draw_survival_grids with evidence), when asked for: what the data alone favour.
     """
 
     keys: tuple[str, ...]
@@ -180,11 +180,19 @@ def outlook(
             seen = block
         else:
             n = max(1, round(draws * w))
-            block, seen = stats.draw_survival_grids_and_evidence(
-                list(zip(keys, where, strict=True)), grid, n, rng, prior_weight, hazard_tail
+            drawn = stats.draw_survival_grids(
+                list(zip(keys, where, strict=True)),
+                grid,
+                n,
+                rng,
+                prior_weight,
+                hazard_tail,
+                evidence,
             )
+            block, seen = (drawn[0], drawn[1]) if evidence else (drawn, drawn)
         blocks.append(np.log(np.maximum(block, _S_FLOOR)))
-        plain.append(np.log(np.maximum(seen, _S_FLOOR)))
+        if evidence:
+            plain.append(np.log(np.maximum(seen, _S_FLOOR)))
         weights += [w / n] * n
     wts = np.asarray(weights)
     wts = wts / wts.sum()

@@ -420,21 +420,8 @@ class TimeToSolutionStats:
         rng: np.random.Generator,
         prior_weight: float | None = None,
         hazard_tail: bool = False,
+        evidence: bool = False,
     ) -> np.ndarray:
-        """The draws of `draw_survival_grids_and_evidence`, the optimistic prior's included."""
-        return self.draw_survival_grids_and_evidence(
-            pairs, grid, n, rng, prior_weight, hazard_tail
-        )[0]
-
-    def draw_survival_grids_and_evidence(
-        self,
-        pairs: Sequence[tuple[str, str]],
-        grid: np.ndarray,
-        n: int,
-        rng: np.random.Generator,
-        prior_weight: float | None = None,
-        hazard_tail: bool = False,
-    ) -> tuple[np.ndarray, np.ndarray]:
         """`n` posterior draws of S on an increasing `grid` for each (arm, context) pair at
         once (n, len(pairs), len(grid)): the Dirichlet-weighted KM of `draw_curve`, read at
         the grid's points only (the hedging objective needs dozens of draws of every arm per
@@ -457,9 +444,10 @@ class TimeToSolutionStats:
         cancelled twice in its first races) falls like the others beyond its last
         observation, until its own runs say otherwise.
 
-        Returns the draws and, from the same weights, the draws without the prior atom (the
-        evidence alone: an untried arm never solves in them), which tell an allocation the
-        data favour from one the optimism of exploration does."""
+        evidence: also, from the same weights, the draws without the prior atom (the evidence
+        alone: an untried arm never solves in them), which tell an allocation the data
+        favour from one the optimism of exploration does; returned stacked after the draws,
+        (2, n, len(pairs), len(grid))."""
         cfg = self.config
         grid = np.asarray(grid, dtype=float)
         g = grid.size
@@ -490,11 +478,11 @@ class TimeToSolutionStats:
         w = np.zeros((n, *alpha.shape))
         live = np.flatnonzero(alpha.ravel() > 0)
         w.reshape(n, -1)[:, live] = rng.gamma(np.broadcast_to(alpha.ravel()[live], (n, live.size)))
-        seen_events = w[:, :, : g + 1]
-        events = seen_events.copy()
+        events = w[:, :, : g + 1].copy()
         events[:, :, atom_bin] += w[:, :, -1]
-        out = _km_on_grid(events, w[:, :, g + 1 : 2 * g + 2], g)
-        plain = _km_on_grid(seen_events, w[:, :, g + 1 : 2 * g + 2], g)
+        censored = w[:, :, g + 1 : 2 * g + 2]
+        out = _km_on_grid(events, censored, g)
+        plain = _km_on_grid(w[:, :, : g + 1], censored, g) if evidence else None
         if hazard_tail:
             real = w[:, :, : 2 * g + 2]
             solved = real[:, :, : g + 1].sum(axis=2)
@@ -502,9 +490,9 @@ class TimeToSolutionStats:
             # the pairs' pooled hazard (their expected weights) is each tail's prior, worth
             # TAIL_PRIOR_EVENTS solves: an arm only ever cut short by a faster rival is then
             # "like the others after that", not "never" (no solve anywhere: no prior)
-            seen = alpha[:, : 2 * g + 2]
-            pooled_exposure = float((seen * mean_d).sum())
-            pooled = float(seen[:, : g + 1].sum()) / pooled_exposure if pooled_exposure else 0.0
+            observed = alpha[:, : 2 * g + 2]
+            pooled_exposure = float((observed * mean_d).sum())
+            pooled = float(observed[:, : g + 1].sum()) / pooled_exposure if pooled_exposure else 0.0
             if pooled > 0:
                 solved = solved + TAIL_PRIOR_EVENTS
                 exposure = exposure + TAIL_PRIOR_EVENTS / pooled
@@ -512,11 +500,14 @@ class TimeToSolutionStats:
                 rate = np.where(exposure > 0, solved / exposure, 0.0)
             beyond = np.maximum(grid[None, :] - last[:, None], 0.0)
             falls = np.exp(-rate[:, :, None] * beyond[None])
-            out, plain = out * falls, plain * falls
+            out = out * falls
+            if plain is not None:
+                plain = plain * falls
         if prior_only.any():  # the prior atom alone: S = 0 from prior_ms on, in every draw
             out[:, prior_only] = np.where(grid < cfg.prior_ms, 1.0, 0.0)
-            plain[:, prior_only] = 1.0  # no evidence: never
-        return out, plain
+            if plain is not None:
+                plain[:, prior_only] = 1.0  # no evidence: never
+        return out if plain is None else np.stack([out, plain])
 
     def draw_survival(self, arm: str, context: str, t_ms: float, rng: np.random.Generator) -> float:
         """One posterior draw of S(t_ms) (see `draw_curve`)."""

@@ -14,9 +14,10 @@ decision serves several races in a row: Thompson sampling in batches, as with de
 feedback. A decision that explores (PolicyBase.reuse_jobs names other jobs for its reuse:
 adaptive's explore_once) explores in the first race that takes it; the races that reuse it
 get what the evidence alone favours, so one optimistic draw is not repeated 4-15 times
-before anything it taught is recorded. The thread draws at most one decision per DECISION_PAUSE_FACTOR times its own cost,
-so it never takes more than a share of a core from the workers (9 %: at 25 % it slowed the
-races it ran beside more than fresher decisions sped them up, constants.py); the policy's
+before anything it taught is recorded. The thread draws at most one decision per
+DECISION_PAUSE_FACTOR times its own cost, so it never takes more than a share of a core from
+the workers (9 %: at 25 % it slowed the races it ran beside more than fresher decisions sped
+them up, constants.py); the policy's
 `explore_every` then counts decisions, not queries. The first race of a request that has no
 decision yet (a new deadline, the roadmap just became ready) decides inline. A refill
 (a core freed mid-race) is the policy's own call on the races' thread; adaptive ranks it on
