@@ -365,7 +365,11 @@ def race_environment(name_or_path: str) -> RaceEnvironment:
 
 
 def supervisor(config: SupervisorConfig, worker_factory: WorkerFactory | None = None) -> Supervisor:
-    """A supervisor wired to this root's environment (local worker processes by default)."""
+    """A supervisor wired to this root's environment (local worker processes by default), in
+    a process whose decision kernels are loaded."""
+    from metaplanner.policies.kernels import warm_up_once
     from metaplanner.race.supervisor import Supervisor
+
+    warm_up_once()
 
     return Supervisor(config, race_environment, worker_factory)

@@ -253,6 +253,8 @@ DECISION_PAUSE_FACTOR = 10.0
 #: A request (policy, cores, deadline, roadmap readiness) that no race has asked for in this
 #: long [s] gets no more decisions drawn ahead.
 DECISION_KEEP_S = 30.0
+#: Decisions drawn ahead whose cost `stats` and race-bench report (the latest this many).
+DECISION_COST_WINDOW = 1000
 #: Respawn backoff of a worker that dies while starting [s]: first wait, doubling per death in
 #: a row, capped, so a broken setup (a missing mesh file) neither spins nor waits for minutes.
 RESPAWN_BACKOFF_FIRST_S = 0.2

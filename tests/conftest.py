@@ -10,10 +10,12 @@ from metaplanner import app
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Compile (or load from numba's cache) every collision and RRT kernel once, before any
     test starts worker processes: on a cold cache each worker would compile them itself for
-    minutes and its first plans would time out."""
+    minutes and its first plans would time out; and the decisions' kernels."""
     from metaplanner.planning.collision.warmup import warm_up
+    from metaplanner.policies.kernels import warm_up_once
 
     warm_up()
+    warm_up_once()
 
 
 @pytest.fixture(scope="session")

@@ -38,6 +38,7 @@ from metaplanner.planning.solving import solve
 from metaplanner.policies.allocation import make_policy
 from metaplanner.policies.base import AllocationRequest
 from metaplanner.policies.statistics import TimeToSolutionStats
+from metaplanner.race.decisions import cost_summary
 from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
 
 DEFAULT_POLICIES = (
@@ -226,10 +227,13 @@ def run_policy(
         # change and after, and over the latest queries
         summary["roadmap_queries"] = snap["prm_queries"]
         summary["cutoff_restarts"] = snap["counters"].get("cutoff_restarts", 0)
+        costs = sup.decision_costs_ms
+        summary["decisions_ahead"] = cost_summary(costs)
         extra = {
             "cancel_latency_ms": list(sup.cancel_latency_ms),
             "overhead_ms": list(sup.overhead_ms),
             "times": [r.time_ms if r.status == Status.SOLVED.value else None for r in records],
+            "decision_costs_ms": costs,
             "stats": snap["stats"],
             "records": records,
         }
@@ -298,6 +302,7 @@ def pool_runs(
         out["roadmap"], out["tuner"] = last["roadmap"], last["tuner"]
         for k in ("prm_tuning", "cutoff_restarts"):
             out[k] = sum(s[k] for s in summaries)
+        out["decisions_ahead"] = cost_summary(c for e in extras for c in e["decision_costs_ms"])
         rq = [s["roadmap_queries"] for s in summaries]
         out["roadmap_queries"] = {
             **{
@@ -551,6 +556,13 @@ def format_report(result: dict[str, Any]) -> str:
             by_run = p.get("p95_by_run") or []
             if len(by_run) > 1:
                 lines.append(f"{'':<18} p95 of each run: " + ", ".join(fmt_num(v) for v in by_run))
+            ahead = p.get("decisions_ahead") or {}
+            if ahead.get("n"):
+                lines.append(
+                    f"{'':<18} decisions drawn ahead: {ahead['n']}, each p50 "
+                    f"{fmt_num(ahead['wall_p50_ms'])} ms (CPU {fmt_num(ahead['cpu_p50_ms'])}), "
+                    f"p95 {fmt_num(ahead['wall_p95_ms'])} ms (CPU {fmt_num(ahead['cpu_p95_ms'])})"
+                )
             if p.get("cutoff_restarts"):
                 lines.append(
                     f"{'':<18} runs cut at their arm's restart cutoff: {p['cutoff_restarts']}"

@@ -62,8 +62,9 @@ class AdaptiveConfig:
         (equation 2 as printed; it cannot hedge and it can starve arms: for comparison).
     draws: posterior draws the expectation averages over (1 = plain Thompson sampling: one
         draw, equation 2 on it). 24 keeps the decision's spread of P under ~0.02 at about
-        3 ms of Python, which the decisions thread draws ahead of the races. Fewer are
-        cheaper (12 draws on a 48-point grid: 1.2 ms) and, without a roadmap, chose as well
+        1.5 ms (3-4.5 ms before its inner loops were compiled, policies/kernels.py), which
+        the decisions thread draws ahead of the races. Fewer are cheaper (12 draws on a
+        48-point grid: 1.0 ms) and, without a roadmap, chose as well
         (replay-bench on dfl-door-narrow and scara-door tables: pooled p95 within +-0.2 ms),
         but on vishard10-two-walls random, where the roadmap's share decides, 12 draws on 48
         points sent fewer races to the map (121 against 207 of 300 won by its queries) and

@@ -29,9 +29,12 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from metaplanner.policies import kernels
 
 if TYPE_CHECKING:
     from metaplanner.policies.statistics import TimeToSolutionStats
@@ -87,11 +90,14 @@ class Outlook:
             self.weights,
         )
 
+    @cached_property
+    def survival(self) -> np.ndarray:
+        """exp(log_s) (D, K, G), once per outlook: every allocation scored on it."""
+        return np.exp(self.log_s)
+
     def no_path(self, counts: np.ndarray) -> np.ndarray:
         """(A, G): the expected P(no path yet) of each allocation at each grid time."""
-        counts = np.atleast_2d(np.asarray(counts, dtype=float))
-        none = np.exp(np.einsum("ak,dkg->adg", counts, self.log_s))
-        return np.einsum("d,adg->ag", self.weights, none)
+        return kernels.no_path(np.asarray(counts, dtype=float), self.survival, self.weights)
 
 
 def quantile_times(p_none: np.ndarray, grid: np.ndarray, level: float) -> np.ndarray:
@@ -121,21 +127,39 @@ def with_fallback(look: Outlook, query: int, solves: Sequence[int], miss_ms: flo
     singles = np.zeros((len(solves), len(look.keys)), dtype=int)
     singles[np.arange(len(solves)), list(solves)] = 1
     b = solves[int(np.argmin(look.score(singles)[1]))]
-    s = np.exp(look.log_s)
+    s = look.survival
     s_q, s_b = s[:, query, :], s[:, b, :]
     miss = s_q[:, -1:]
-    later = np.asarray([np.interp(look.grid - miss_ms, look.grid, row, left=1.0) for row in s_b])
+    later = _shifted(look.grid, s_b, miss_ms)
+    fell = np.maximum(s_q - miss * (1.0 - later), _S_FLOOR)
     log_s = look.log_s.copy()
-    log_s[:, query, :] = np.log(np.maximum(s_q - miss * (1.0 - later), _S_FLOOR))
+    log_s[:, query, :] = np.log(fell)
     plain = look.evidence
     if plain is not None:
         plain = with_fallback(plain, query, solves, miss_ms)
-    return Outlook(look.keys, look.grid, log_s, look.weights, plain)
+    seeded = s.copy()
+    seeded[:, query, :] = fell
+    return _seeded(Outlook(look.keys, look.grid, log_s, look.weights, plain), seeded)
 
 
+def _shifted(grid: np.ndarray, rows: np.ndarray, delay_ms: float) -> np.ndarray:
+    """Each row of curves on `grid` (D, G), started delay_ms later: row(t - delay_ms), 1
+    before it starts (np.interp's left=1 for every row at once)."""
+    x = grid - delay_ms
+    j = np.clip(np.searchsorted(grid, x, side="right") - 1, 0, grid.size - 2)
+    frac = np.clip((x - grid[j]) / (grid[j + 1] - grid[j]), 0.0, 1.0)
+    out = rows[:, j] + frac * (rows[:, j + 1] - rows[:, j])
+    out[:, x < grid[0]] = 1.0
+    return out
+
+
+@lru_cache(maxsize=64)
 def time_grid(deadline_ms: float, points: int = GRID_POINTS) -> np.ndarray:
-    """0, then geometric from GRID_FIRST x deadline to the deadline (`points` in all)."""
-    return np.concatenate(([0.0], np.geomspace(GRID_FIRST * deadline_ms, deadline_ms, points - 1)))
+    """0, then geometric from GRID_FIRST x deadline to the deadline (`points` in all).
+    Read-only: one array per deadline, kept (a client keeps to a few deadlines)."""
+    grid = np.concatenate(([0.0], np.geomspace(GRID_FIRST * deadline_ms, deadline_ms, points - 1)))
+    grid.flags.writeable = False
+    return grid
 
 
 def outlook(
@@ -190,25 +214,51 @@ def outlook(
                 evidence,
             )
             block, seen = (drawn[0], drawn[1]) if evidence else (drawn, drawn)
-        blocks.append(np.log(np.maximum(block, _S_FLOOR)))
+        blocks.append(block)
         if evidence:
-            plain.append(np.log(np.maximum(seen, _S_FLOOR)))
+            plain.append(seen)
         weights += [w / n] * n
     wts = np.asarray(weights)
     wts = wts / wts.sum()
-    ev = Outlook(tuple(keys), grid, np.concatenate(plain), wts) if evidence else None
-    return Outlook(tuple(keys), grid, np.concatenate(blocks), wts, ev)
+    ev = _of_survival(tuple(keys), grid, np.concatenate(plain), wts) if evidence else None
+    return _of_survival(tuple(keys), grid, np.concatenate(blocks), wts, ev)
+
+
+def _of_survival(
+    keys: tuple[str, ...],
+    grid: np.ndarray,
+    s: np.ndarray,
+    weights: np.ndarray,
+    evidence: Outlook | None = None,
+) -> Outlook:
+    """The outlook of drawn curves S (D, K, G), which it keeps as its `survival`."""
+    s = np.maximum(s, _S_FLOOR)
+    return _seeded(Outlook(keys, grid, np.log(s), weights, evidence), s)
+
+
+def _seeded(look: Outlook, s: np.ndarray) -> Outlook:
+    """`look` with its cached exp(log_s) set to `s`, known already (no exp to take again)."""
+    look.__dict__["survival"] = s
+    return look
 
 
 def multisets(n_options: int, size: int, limited: Sequence[int] = ()) -> np.ndarray:
     """Every multiset of `size` items out of n_options as counts (A, n_options); an option
-    in `limited` appears at most once (a roadmap query: the same map answers the same)."""
+    in `limited` appears at most once (a roadmap query: the same map answers the same).
+    Read-only: one array per shape, kept (every decision asks for the same few)."""
+    return _multisets(n_options, size, tuple(sorted(set(limited))))
+
+
+@lru_cache(maxsize=64)
+def _multisets(n_options: int, size: int, limited: tuple[int, ...]) -> np.ndarray:
     rows = []
     for combo in itertools.combinations_with_replacement(range(n_options), size):
         c = np.bincount(np.asarray(combo, dtype=int), minlength=n_options)
         if all(c[i] <= 1 for i in limited):
             rows.append(c)
-    return np.asarray(rows, dtype=int).reshape(-1, n_options)
+    out = np.asarray(rows, dtype=int).reshape(-1, n_options)
+    out.flags.writeable = False
+    return out
 
 
 def n_multisets(n_options: int, size: int) -> int:

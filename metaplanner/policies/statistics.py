@@ -24,6 +24,8 @@ from typing import Literal
 
 import numpy as np
 
+from metaplanner.policies.kernels import km_on_grid
+
 #: hazard tails (draw_survival_grids): the pooled hazard's weight in each arm's tail, in solves
 TAIL_PRIOR_EVENTS = 1.0
 
@@ -478,11 +480,8 @@ class TimeToSolutionStats:
         w = np.zeros((n, *alpha.shape))
         live = np.flatnonzero(alpha.ravel() > 0)
         w.reshape(n, -1)[:, live] = rng.gamma(np.broadcast_to(alpha.ravel()[live], (n, live.size)))
-        events = w[:, :, : g + 1].copy()
-        events[:, :, atom_bin] += w[:, :, -1]
-        censored = w[:, :, g + 1 : 2 * g + 2]
-        out = _km_on_grid(events, censored, g)
-        plain = _km_on_grid(w[:, :, : g + 1], censored, g) if evidence else None
+        out = km_on_grid(w, g, atom_bin, True)
+        plain = km_on_grid(w, g, atom_bin, False) if evidence else None
         if hazard_tail:
             real = w[:, :, : 2 * g + 2]
             solved = real[:, :, : g + 1].sum(axis=2)
@@ -632,12 +631,3 @@ class TimeToSolutionStats:
 
 def _finite_or_none(x: float) -> float | None:
     return round(x, 4) if math.isfinite(x) else None
-
-
-def _km_on_grid(events: np.ndarray, censored: np.ndarray, g: int) -> np.ndarray:
-    """Kaplan-Meier on the grid's bins from drawn weights (n, pairs, g + 1): S at the grid's
-    g points (the actuarial convention, draw_survival_grids)."""
-    at_risk = np.cumsum((events + censored)[:, :, ::-1], axis=2)[:, :, ::-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        factors = np.where(events > 0, 1.0 - events / at_risk, 1.0)
-    return np.cumprod(np.clip(factors, 0.0, 1.0), axis=2)[:, :, :g]

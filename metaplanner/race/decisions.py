@@ -2,7 +2,7 @@
 
 A cheap policy (fixed, round-robin, rrt+prm: microseconds) decides every race when the race
 starts. An expensive one (adaptive: Thompson draws of every arm's survival curve and equation 2
-over every multiset of jobs, several milliseconds of Python) would cost each race that much
+over every multiset of jobs, 1-2 ms of numpy and compiled loops) would cost each race that much
 before its first job is sent, more than the race itself on an easy scene. Such a policy
 decides ahead instead, on a thread of its own: a race takes the latest decision drawn for its
 request at once (or, when none is, for a request that differs only in the roadmap's outlook:
@@ -39,7 +39,7 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -47,6 +47,7 @@ import numpy as np
 
 from metaplanner.constants import (
     DECISION_COST_SAMPLES,
+    DECISION_COST_WINDOW,
     DECISION_INLINE_MAX_MS,
     DECISION_KEEP_S,
     DECISION_PAUSE_FACTOR,
@@ -96,6 +97,8 @@ class Decisions:
         self._inbox: queue.SimpleQueue = queue.SimpleQueue()
         self._thread: threading.Thread | None = None
         self.drawn_ahead = 0  # decisions the thread has drawn
+        #: what each of the thread's latest decisions cost it [ms]: (wall, its own CPU)
+        self.ahead_costs: deque[tuple[float, float]] = deque(maxlen=DECISION_COST_WINDOW)
         self.reused = 0  # races that took a decision another race had used already
         self._last: dict[str, Any] = {}
         #: a decision of a policy that does not predict, whose prediction is not made yet
@@ -234,6 +237,10 @@ class Decisions:
         d = max(kin, key=lambda d: d.epoch)
         return _Decision(d.jobs, d.info, d.epoch, d.asked, False, d.then)
 
+    def cost_snapshot(self) -> dict[str, float | int | None]:
+        """`cost_summary` of the thread's latest decisions."""
+        return cost_summary(self.ahead_costs)
+
     @property
     def size(self) -> int:
         """Policies and decisions held (bounded by what the supervisor keeps)."""
@@ -298,7 +305,7 @@ class Decisions:
             e = self._policies.get(key[0])
             if e is None:  # forgotten meanwhile
                 continue
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             try:
                 with e.lock:
                     jobs = e.policy.allocate(key[1], self._replica, self._rng)
@@ -307,10 +314,23 @@ class Decisions:
             except Exception:
                 log.exception("policy %s: a decision ahead failed", e.policy.name)
                 continue
-            spent += time.perf_counter() - t0
+            took = time.perf_counter() - t0
+            spent += took
+            self.ahead_costs.append((took * 1000.0, (time.thread_time() - c0) * 1000.0))
             self._latest[key] = _Decision(tuple(jobs), info, epoch, d.asked, False, then)
             self.drawn_ahead += 1
         return time.perf_counter() + DECISION_PAUSE_FACTOR * spent
+
+
+def cost_summary(costs: Iterable[tuple[float, float]]) -> dict[str, float | int | None]:
+    """Decisions' (wall, CPU) costs [ms]: how many, and the median and p95 of each (what a
+    decision drawn ahead takes from the races' cores)."""
+    a = np.asarray(list(costs), dtype=float).reshape(-1, 2)
+    out: dict[str, float | int | None] = {"n": len(a)}
+    for i, name in enumerate(("wall", "cpu")):
+        for q in (50, 95):
+            out[f"{name}_p{q}_ms"] = round(float(np.percentile(a[:, i], q)), 3) if len(a) else None
+    return out
 
 
 def _sans_outlook(req: AllocationRequest) -> AllocationRequest:

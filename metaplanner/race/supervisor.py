@@ -223,6 +223,11 @@ class Supervisor:
         return self._background.info
 
     @property
+    def decision_costs_ms(self) -> list[tuple[float, float]]:
+        """(wall, CPU) [ms] of the latest decisions drawn ahead (race/decisions.py)."""
+        return list(self._decisions.ahead_costs)
+
+    @property
     def roadmap_params(self) -> dict[str, Any]:
         return self._background.params
 
@@ -453,6 +458,7 @@ class Supervisor:
                 "decisions": {
                     "drawn_ahead": self._decisions.drawn_ahead,
                     "reused": self._decisions.reused,
+                    "ahead_ms": self._decisions.cost_snapshot(),
                     "last": self._races.last_decision,
                 },
                 "sizes": self._sizes(),

@@ -197,3 +197,21 @@ def test_an_unsolved_query_is_reported_with_what_its_race_tried(tmp_path, capsys
         assert [t[0] for t in m["tried"]][:1] == ["RRT-cla"]
         assert f"query {m['query']} timeout at" in text
     assert "decided RRT-cla; tried RRT-cla" in text
+
+
+def test_a_row_says_what_the_decisions_drawn_ahead_cost(tmp_path, capsys):
+    """adaptive decides ahead on the decisions thread (race/decisions.py): its row gives how
+    many decisions were drawn there and their wall and CPU time; a fixed policy decides
+    inline, with none."""
+    out = tmp_path / "race.json"
+    argv = ["race-bench", "planar-2link-spheres", "--policy", "adaptive", "--policy"]
+    argv += ["fixed:RRT-vis", "--queries", "8", "--stream", "random", "--json", str(out)]
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    rows = {p["policy"]: p for p in json.loads(out.read_text())["scenarios"][0]["policies"]}
+    ahead = rows["adaptive"]["decisions_ahead"]
+    assert 1 <= ahead["n"] <= 8  # never more decisions than races
+    assert 0 < ahead["cpu_p50_ms"] <= ahead["cpu_p95_ms"]
+    assert 0 < ahead["wall_p50_ms"] <= ahead["wall_p95_ms"]
+    assert rows["fixed:RRT-vis"]["decisions_ahead"]["n"] == 0
+    assert text.count("decisions drawn ahead: ") == 1

@@ -497,7 +497,8 @@ def test_requests_and_jobs_validate():
 
 def test_policies_import_nothing_with_io():
     allowed = {"__future__", "collections", "dataclasses", "itertools", "logging", "math"}
-    allowed |= {"types", "typing", "numpy"}
+    allowed |= {"types", "typing", "numpy", "functools"}
+    allowed |= {"numba"}  # compiled loops (kernels.py), no I/O
     root = Path(__file__).resolve().parents[2] / "metaplanner" / "policies"
     for path in sorted(root.glob("*.py")):
         for node in ast.walk(ast.parse(path.read_text())):
