@@ -186,8 +186,8 @@ def run_policy(
                 sup.update_scene(step.mutations).result(30)
             req = PlanRequest(tuple(step.start), tuple(step.goal), deadline_ms, id=str(i))
             rep = sup.plan(req).result(deadline_ms / 1000.0 + 30)
-            # the race's decision, settled after its reply and before this snapshot
-            last = sup.snapshot()["counters"]["decisions"]["last"]
+            # the race's decision, settled after its reply and before this read
+            last = sup.last_decision()
             mine = last.get("id") == str(i)
             if mine:
                 predicted[str(i)] = last.get("predicted_p_deadline")

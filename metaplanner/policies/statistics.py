@@ -20,7 +20,7 @@ import math
 from collections import OrderedDict, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -240,6 +240,10 @@ class _Series:
     #: its last `export`, until the next recording (a daemon saving every minute copies only
     #: the series that changed: the copy of 64 full contexts took 18 ms on the state thread)
     _exported: SeriesState | None = field(default=None, repr=False)
+    #: its `snapshot` entry at the default times but the effective samples (which follow the
+    #: scope's clock), until the next recording: a snapshot of an adaptive supervisor's
+    #: series took its state 2-3 ms, most of it curves that had not changed
+    _shown: dict[str, Any] | None = field(default=None, repr=False)
 
 
 class TimeToSolutionStats:
@@ -292,7 +296,7 @@ class TimeToSolutionStats:
             for a in arrays:
                 a.flags.writeable = False
         s._arrays = arrays  # type: ignore[assignment]
-        s._curve = s._exported = None
+        s._curve = s._exported = s._shown = None
         return sample
 
     def clear_context(self, context: str) -> None:
@@ -589,16 +593,25 @@ class TimeToSolutionStats:
         ts = self.SNAPSHOT_TIMES_MS if times_ms is None else times_ms
         out: dict[str, dict[str, dict]] = {}
         for (arm, context), s in sorted(self._series.items()):
-            ev, ce = self.counts(arm, context)
-            cur = self.curve(arm, context)
+            shown = s._shown if times_ms is None else None
+            if shown is None:
+                ev, ce = self.counts(arm, context)
+                cur = self.curve(arm, context)
+                at = cur.at_many(np.asarray(ts, dtype=float))
+                shown = {
+                    "events": ev,
+                    "censored": ce,
+                    "total_recorded": s.total_recorded,
+                    "median_ms": _finite_or_none(cur.quantile(0.5)),
+                    "p95_ms": _finite_or_none(cur.quantile(0.95)),
+                    "survival": {f"{t:g}": round(float(v), 6) for t, v in zip(ts, at, strict=True)},
+                }
+                if times_ms is None:
+                    s._shown = shown
             out.setdefault(context, {})[arm] = {
-                "events": ev,
-                "censored": ce,
+                **shown,
+                "survival": dict(shown["survival"]),
                 "effective_samples": round(self.effective_samples(arm, context), 3),
-                "total_recorded": s.total_recorded,
-                "median_ms": _finite_or_none(cur.quantile(0.5)),
-                "p95_ms": _finite_or_none(cur.quantile(0.95)),
-                "survival": {f"{t:g}": round(cur.at(t), 6) for t in ts},
             }
         return {
             "forgetting": self.config.forgetting,

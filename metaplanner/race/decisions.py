@@ -61,6 +61,7 @@ from metaplanner.policies.base import (
 )
 from metaplanner.policies.hedging import point_prediction
 from metaplanner.policies.statistics import TimeToSolutionStats
+from metaplanner.race.latency import percentiles
 
 log = logging.getLogger(__name__)
 
@@ -328,8 +329,9 @@ def cost_summary(costs: Iterable[tuple[float, float]]) -> dict[str, float | int 
     a = np.asarray(list(costs), dtype=float).reshape(-1, 2)
     out: dict[str, float | int | None] = {"n": len(a)}
     for i, name in enumerate(("wall", "cpu")):
-        for q in (50, 95):
-            out[f"{name}_p{q}_ms"] = round(float(np.percentile(a[:, i], q)), 3) if len(a) else None
+        ps = percentiles(a[:, i], (50, 95)) if len(a) else (None, None)
+        for q, v in zip((50, 95), ps, strict=True):
+            out[f"{name}_p{q}_ms"] = None if v is None else round(float(v), 3)
     return out
 
 

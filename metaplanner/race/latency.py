@@ -39,9 +39,20 @@ class Latencies:
         out: dict[str, dict[str, float | int | None]] = {}
         for stage, v in self.series.items():
             a = np.fromiter(v, dtype=float, count=len(v))
-            ps = np.percentile(a, (50, 95, 99)) if len(a) else (None,) * 3
+            ps = percentiles(a, (50, 95, 99)) if len(a) else (None,) * 3
             out[stage] = {"n": len(a)} | {
                 f"p{p}": None if x is None else round(float(x), 3)
                 for p, x in zip((50, 95, 99), ps, strict=True)
             }
         return out
+
+
+def percentiles(a: np.ndarray, qs: tuple[float, ...]) -> np.ndarray:
+    """np.percentile's default (linear) percentiles of a 1-D array with samples, from one
+    sort: np.percentile's own checks cost ~0.1 ms a call, and a snapshot made a dozen, on
+    the races' state."""
+    s = np.sort(np.asarray(a, dtype=float))
+    pos = (s.size - 1) * np.asarray(qs, dtype=float) / 100.0
+    lo = np.floor(pos).astype(int)
+    hi = np.minimum(lo + 1, s.size - 1)
+    return s[lo] + (pos - lo) * (s[hi] - s[lo])

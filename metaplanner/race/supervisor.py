@@ -284,6 +284,12 @@ class Supervisor:
         snapshot_async there)."""
         return self.snapshot_async().result(timeout=10)
 
+    def last_decision(self) -> dict[str, Any]:
+        """The latest settled race's decision (the snapshot's counters.decisions.last), read
+        without the rest of the snapshot, whose statistics cost an adaptive supervisor's
+        state 3-5 ms: race-bench reads each query's decision so, not as a snapshot."""
+        return self.call(lambda: self._races.last_decision).result(timeout=10)
+
     def snapshot_async(self) -> Future:
         return self.call(self._snapshot)
 
