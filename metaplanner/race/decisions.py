@@ -85,6 +85,13 @@ class _Decision:
     then: tuple[tuple[Job, ...], dict[str, Any]] | None = None
 
 
+@dataclass(frozen=True)
+class _Prime:
+    """An inbox item: draw this request's decision before a race asks (Decisions.prime)."""
+
+    key: tuple[int, AllocationRequest]
+
+
 class Decisions:
     """stats: the supervisor's statistics (read and recorded on the state thread only)."""
 
@@ -101,6 +108,9 @@ class Decisions:
         #: what each of the thread's latest decisions cost it [ms]: (wall, its own CPU)
         self.ahead_costs: deque[tuple[float, float]] = deque(maxlen=DECISION_COST_WINDOW)
         self.reused = 0  # races that took a decision another race had used already
+        #: races of a policy that decides ahead which found no decision drawn and waited for
+        #: their own (a new request; the first race, unless primed)
+        self.inline = 0
         self._last: dict[str, Any] = {}
         #: a decision of a policy that does not predict, whose prediction is not made yet
         self._unpredicted: tuple[PolicyBase, AllocationRequest, tuple[Job, ...]] | None = None
@@ -159,6 +169,8 @@ class Decisions:
                 d.taken, d.asked = True, time.monotonic()
                 self.last = info
                 return list(jobs)
+        if e.ahead or policy.decides_ahead:
+            self.inline += 1
         with e.lock:
             t0 = time.perf_counter()
             jobs = policy.allocate(req, self.stats, rng)
@@ -182,6 +194,22 @@ class Decisions:
                 tuple(jobs), self.last, self._epoch, time.monotonic(), True, then
             )
         return jobs
+
+    def prime(self, policy: PolicyBase, req: AllocationRequest) -> None:
+        """Have the thread draw `req`'s decision before any race asks (the supervisor's
+        likeliest first query, once its workers are ready): the first race of a policy that
+        decides ahead decided inline, 3-5 ms before its first job (a cold decision pays its
+        code's first calls too). Only for a policy that declares it decides ahead, and only
+        when the request has no decision yet (nor a kin's)."""
+        if not policy.decides_ahead:
+            return
+        e = self._entry(policy)
+        key = (id(policy), req)
+        if key in self._latest or self._kin(key) is not None:
+            return
+        e.ahead = True
+        self._start_thread()
+        self._inbox.put(_Prime(key))
 
     def refill(
         self,
@@ -278,6 +306,9 @@ class Decisions:
             while True:  # every record that waits, before deciding on them
                 if item is None:
                     return
+                if isinstance(item, _Prime):
+                    self._draw(item.key, epoch, time.monotonic())
+                    break
                 e, req, outcomes, contexts = item
                 record_race(self._replica, req, outcomes, contexts)
                 epoch += 1
@@ -303,24 +334,30 @@ class Decisions:
                 continue
             if d.epoch >= epoch or not d.taken:
                 continue  # fresh already, or no race has used this one yet
-            e = self._policies.get(key[0])
-            if e is None:  # forgotten meanwhile
-                continue
-            t0, c0 = time.perf_counter(), time.thread_time()
-            try:
-                with e.lock:
-                    jobs = e.policy.allocate(key[1], self._replica, self._rng)
-                    info = _info(e.policy, key[1], jobs, self._replica)
-                    then = _then(e.policy, info)
-            except Exception:
-                log.exception("policy %s: a decision ahead failed", e.policy.name)
-                continue
-            took = time.perf_counter() - t0
-            spent += took
-            self.ahead_costs.append((took * 1000.0, (time.thread_time() - c0) * 1000.0))
-            self._latest[key] = _Decision(tuple(jobs), info, epoch, d.asked, False, then)
-            self.drawn_ahead += 1
+            spent += self._draw(key, epoch, d.asked)
         return time.perf_counter() + DECISION_PAUSE_FACTOR * spent
+
+    def _draw(self, key: tuple[int, AllocationRequest], epoch: int, asked: float) -> float:
+        """One decision of `key` from the replica, kept as its latest; its cost [s] (0 when
+        its policy is gone or failed)."""
+        assert self._replica is not None
+        e = self._policies.get(key[0])
+        if e is None:  # forgotten meanwhile
+            return 0.0
+        t0, c0 = time.perf_counter(), time.thread_time()
+        try:
+            with e.lock:
+                jobs = e.policy.allocate(key[1], self._replica, self._rng)
+                info = _info(e.policy, key[1], jobs, self._replica)
+                then = _then(e.policy, info)
+        except Exception:
+            log.exception("policy %s: a decision ahead failed", e.policy.name)
+            return 0.0
+        took = time.perf_counter() - t0
+        self.ahead_costs.append((took * 1000.0, (time.thread_time() - c0) * 1000.0))
+        self._latest[key] = _Decision(tuple(jobs), info, epoch, asked, False, then)
+        self.drawn_ahead += 1
+        return took
 
 
 def cost_summary(costs: Iterable[tuple[float, float]]) -> dict[str, float | int | None]:

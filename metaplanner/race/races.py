@@ -95,6 +95,7 @@ from typing import Any
 import numpy as np
 
 from metaplanner.constants import (
+    DEFAULT_DEADLINE_MS,
     RACE_MAX_DEADLINE_MS,
     RACE_MAX_POLICIES,
     RACE_MAX_QUEUED,
@@ -258,6 +259,26 @@ class Races:
                 at = min(race.deadline, self.reach.starts_at(race.started, self.scene.version))
                 out = min(out, at, *race.cut_at.values())
         return min(out, nxt.deadline) if nxt is not None else out
+
+    def prime(self) -> None:
+        """Every worker is ready: a default policy that decides ahead draws, on its own
+        thread, the decision of the likeliest first query (the default deadline, every core,
+        the roadmap as it is), so that query takes it at once (Decisions.prime)."""
+        policy = self.default_policy
+        if policy.query_aware or not policy.decides_ahead or self.running or self.pending:
+            return
+        slots = self._cores_for_next()
+        if not slots:
+            return
+        roadmap = self._bg.arm if ROADMAP_SLOT in slots else None
+        ready = self._bg.ready and roadmap is not None
+        outlook = self._bg.outlook.request() if roadmap and not ready else (None, None)
+        key = (len(slots), DEFAULT_DEADLINE_MS, roadmap, ready, self.context, (), *outlook)
+        try:
+            alloc = self._requests.get(key) or self._new_request(*key)
+        except ValueError:  # a portfolio no default query could race (none to prime)
+            return
+        self.decisions.prime(policy, alloc)
 
     def policy(self, name: str | None) -> PolicyBase:
         if name is None or name == self.default_policy.name:

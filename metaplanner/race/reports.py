@@ -51,6 +51,8 @@ class WorkerReports:
         if isinstance(msg, wire.Ready):
             self._slots.ready(slot)
             self._obs.emit("worker_ready", worker=slot, pid=msg.pid, generation=generation)
+            if all(s.ready for s in self._slots.slots):
+                self._races.prime()
         elif isinstance(msg, wire.Fatal):
             log.error("worker %d cannot run: %s", slot, msg.message)
         elif isinstance(msg, wire.SceneApplied):

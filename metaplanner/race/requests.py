@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from metaplanner.constants import DEFAULT_DEADLINE_MS
 from metaplanner.planning.results import Status
 
 
@@ -12,7 +13,7 @@ from metaplanner.planning.results import Status
 class PlanRequest:
     start: tuple[float, ...]
     goal: tuple[float, ...]
-    deadline_ms: float = 1000.0
+    deadline_ms: float = DEFAULT_DEADLINE_MS
     id: str = ""
     policy: str | None = None
 

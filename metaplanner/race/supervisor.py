@@ -464,6 +464,7 @@ class Supervisor:
                 "decisions": {
                     "drawn_ahead": self._decisions.drawn_ahead,
                     "reused": self._decisions.reused,
+                    "inline": self._decisions.inline,
                     "ahead_ms": self._decisions.cost_snapshot(),
                     "last": self._races.last_decision,
                 },

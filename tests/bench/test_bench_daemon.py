@@ -41,7 +41,7 @@ def test_bench_daemon_prints_the_race_stages_beside_the_round_trips():
         assert stages[stage]["n"] == 6, (stage, stages)
         assert stages[stage]["p50"] is not None
     assert set(stages["cancel"]) == {"n", "p50", "p95", "p99"}
-    assert set(stages["decisions"]) == {"drawn_ahead", "reused", "last", "ahead_ms"}
+    assert set(stages["decisions"]) == {"drawn_ahead", "reused", "inline", "last", "ahead_ms"}
     tp = r["throughput_scara_door"]
     assert tp["clients"] == 2 and tp["queries"] >= 1 and tp["qps"] > 0
     assert r["race_scara_door_ms"]["dispatch"]["n"] >= tp["queries"]

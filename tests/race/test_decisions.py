@@ -10,11 +10,14 @@ import time
 
 import numpy as np
 
+from metaplanner import app
 from metaplanner.constants import DECISION_PAUSE_FACTOR
+from metaplanner.planning.results import Status
 from metaplanner.policies.allocation import make_policy
 from metaplanner.policies.base import AllocationRequest, Job, JobOutcome, PolicyBase
 from metaplanner.policies.statistics import TimeToSolutionStats
 from metaplanner.race.decisions import Decisions
+from metaplanner.race.supervisor import PlanRequest, SupervisorConfig
 from tests.support.waits import until as _wait
 
 REQ = AllocationRequest(cores=2, deadline_ms=1000.0, arms=("A", "B", "C"), context="ctx")
@@ -222,3 +225,51 @@ def test_a_decision_that_explores_does_so_once_and_its_reuse_follows_the_evidenc
     assert infos[1]["predicted_p_deadline"] == infos[0]["reused"]["predicted_p_deadline"]
     repeated, _ = races("adaptive:explore_once=false")
     assert repeated == [("A", "C")] * 4
+
+
+class _Declared(_Slow):
+    """The same, declaring that it decides ahead (as adaptive does)."""
+
+    name = "declared"
+    decides_ahead = True
+
+
+def test_a_primed_request_is_decided_on_the_thread_before_its_first_race():
+    """Decisions.prime (the supervisor's likeliest first query, once its workers are ready):
+    the thread draws the decision, so the first race takes it without deciding inline; a
+    policy that does not declare it decides ahead is not primed (it decides inline, cheaply)."""
+    d = Decisions(TimeToSolutionStats(), seed=1)
+    ahead, slow = _Declared(), _Slow()
+    rng = np.random.default_rng(0)
+    try:
+        d.prime(slow, REQ)
+        assert d._thread is None and not slow.calls
+        d.prime(ahead, REQ)
+        assert _wait(lambda: d.drawn_ahead == 1)
+        assert ahead.calls == [("decisions", 0)]
+        d.prime(ahead, REQ)  # decided already: nothing more
+        outlook = dataclasses.replace(REQ, roadmap_remaining_ms=50.0, map_queries_left=9.0)
+        assert [j.arm for j in d.decide(ahead, outlook, rng)] == ["A", "C"]  # a kin's
+        assert ahead.calls == [("decisions", 0)] and d.drawn_ahead == 1
+    finally:
+        d.close()
+
+
+def test_a_supervisor_primes_its_first_query_once_its_workers_are_ready(planar):
+    """With real workers: adaptive's first decision is drawn ahead as soon as every worker is
+    ready, so the first query (default deadline) waits for no decision of its own; a query
+    with another deadline is a new request and decides inline."""
+    cfg = SupervisorConfig(  # no roadmap: one that became ready meanwhile is a new request
+        "planar-2link-spheres", workers=2, policy="adaptive", seed=2, roadmap_arm=None
+    )
+    with app.supervisor(cfg) as s:
+
+        def counts() -> dict:
+            return s.snapshot()["counters"]["decisions"]
+
+        assert _wait(lambda: counts()["drawn_ahead"] >= 1, 30)
+        start, goal = tuple(planar.start), tuple(planar.goal)
+        assert s.plan(PlanRequest(start, goal, id="a")).result(30).status == Status.SOLVED
+        assert counts()["inline"] == 0
+        assert s.plan(PlanRequest(start, goal, 700.0, id="b")).result(30).status == Status.SOLVED
+        assert counts()["inline"] == 1
