@@ -53,7 +53,8 @@ class AdaptiveConfig:
         roadmap query when ready) not run in this many queries of the pooled context gets
         one core of the next query (the stalest one, one per query). 0 disables the floor.
     p_tolerance: allocations whose expected P(path within T) is within this of the best are
-        tie-broken by the race's expected time capped at T (then by more distinct arms).
+        tie-broken by the race's time to a path with probability rank_quantile (then by
+        more distinct arms).
     grow_loss: a core goes to roadmap growth whenever that lowers P by at most this much.
     roadmap_payoff: ... or when roadmap_payoff x (gain in P a ready roadmap's query would
         bring) >= that loss: a finished map serves many queries, so its per-query gain is
@@ -102,10 +103,14 @@ class AdaptiveConfig:
         when it misses (hedging.with_fallback), after the upper quartile of its last
         MISS_WINDOW misses' durations in the pooled context (none yet: as a job that holds its
         core to the deadline); False = as a job that holds its core to the deadline.
-    rank_quantile: what breaks the tie between allocations of about the same P: 0 (default)
-        = their expected race time capped at the deadline; q in (0, 1) = the time by which
-        they have a path with probability q (e.g. 0.95: the p95 the benchmarks judge),
-        which a slow tail weighs on where the mean barely moves.
+    rank_quantile: what breaks the tie between allocations of about the same P: q in (0, 1)
+        = the time by which they have a path with probability q (0.95 by default: the p95
+        the benchmarks judge), which a slow tail weighs on where the mean barely moves; 0 =
+        their expected race time capped at the deadline. Default since its decisions got
+        cheap (policies/kernels.py): race-bench dfl-door-narrow scara-door
+        vishard10-two-walls --stream switching --runs 3, seed 1, p95 of 0 over 0.95's: 1.01
+        [0.89, 1.08], 1.10 [1.01, 1.25], 1.31 [1.01, 1.68] (and on the eight target rows
+        before, lower with 0.95 on five, higher on one).
     grid_points: points of the time grid the curves are drawn and scored on, 0 to the deadline
         (hedging.GRID_POINTS, 96 by default: 7.5 % apart; see `draws` for 48).
     hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
@@ -134,7 +139,7 @@ class AdaptiveConfig:
     grow_outlook: bool = True
     explore_weight: float = 0.25
     hazard_tail: bool = False
-    rank_quantile: float = 0.0
+    rank_quantile: float = 0.95
     restarts: bool = True
     query_fallback: bool = True
     explore_once: bool = True
@@ -224,7 +229,8 @@ class AdaptivePolicy(PolicyBase):
     Candidates: each single-query arm as a solve (any number of instances: equal arms get
     different seeds) and, when the roadmap is ready, one roadmap query (at most one: a query
     on the same map is deterministic). Ties (within `p_tolerance` of the best P): the race's
-    expected time capped at T, then a race that keeps an arm which has solved before (the
+    time to a path with probability `rank_quantile` (0.95), then its expected time capped at
+    T, then a race that keeps an arm which has solved before (the
     untried arms are explored beside a known one, not instead of it: on vishard10 a second
     query that raced the two untried RRTs timed out where the proven BiRRT-vis solves in
     50 ms), then more distinct untried arms, more distinct arms, at random.

@@ -18,8 +18,9 @@ E_d[prod * (1 - S_j^d)], which shrinks as the multiset grows), so for many cores
 multiset is within 1 - 1/e of the best; for few cores every multiset is scored (2 cores and
 6 candidates: 27 of them, one vectorised product).
 
-The tie-break is the expected race time capped at the deadline, E_d[integral_0^T prod S^d],
-on a geometric time grid (the times that matter span three decades below a 1 s deadline).
+The tie-breaks (adaptive's `rank_quantile`) are the time by which the race has a path with
+probability q (`quantile_times`) and the expected race time capped at the deadline,
+E_d[integral_0^T prod S^d], on a geometric time grid (the times that matter span three decades below a 1 s deadline).
 Nothing here does I/O.
 """
 

@@ -277,8 +277,8 @@ def test_rank_quantile_breaks_ties_on_the_tail_instead_of_the_mean():
         pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, thompson=False, **kw))
         return names(pol.allocate(req, stats, rng))
 
-    assert pick() == ("A", "B")
-    assert pick(rank_quantile=0.95) == ("A", "A")
+    assert pick(rank_quantile=0.0) == ("A", "B")
+    assert pick() == pick(rank_quantile=0.95) == ("A", "A")  # the default
     look = outlook(stats, ("A", "B"), (("c", 1.0),), 1000.0, 1, None)
     mean = look.score(np.array([[2, 0], [1, 1]]))[1]
     tail = quantile_times(look.no_path(np.array([[2, 0], [1, 1]])), look.grid, 0.95)

@@ -328,12 +328,12 @@ def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant(
         stats.record("A", "c", float(rng.lognormal(math.log(10.0), 0.5)), False)
     req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
 
-    def with_a(weight: float) -> int:
+    def b_on_both(weight: float) -> int:
         pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, explore_weight=weight))
-        return sum("A" in names(pol.allocate(req, stats, rng)) for _ in range(50))
+        return sum(names(pol.allocate(req, stats, rng)) == ("B", "B") for _ in range(50))
 
-    assert with_a(1.0) <= 10
-    assert with_a(0.05) >= 40
+    assert b_on_both(1.0) >= 10
+    assert b_on_both(0.05) <= 2
     with pytest.raises(ValueError, match="explore_weight"):
         AdaptiveConfig.parse("explore_weight=0")
 
