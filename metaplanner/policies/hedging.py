@@ -20,7 +20,8 @@ multiset is within 1 - 1/e of the best; for few cores every multiset is scored (
 
 The tie-breaks (adaptive's `rank_quantile`) are the time by which the race has a path with
 probability q (`quantile_times`) and the expected race time capped at the deadline,
-E_d[integral_0^T prod S^d], on a geometric time grid (the times that matter span three decades below a 1 s deadline).
+E_d[integral_0^T prod S^d], on a geometric time grid (the times that matter span three
+decades below a 1 s deadline).
 Nothing here does I/O.
 """
 

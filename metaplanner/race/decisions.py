@@ -266,10 +266,6 @@ class Decisions:
         d = max(kin, key=lambda d: d.epoch)
         return _Decision(d.jobs, d.info, d.epoch, d.asked, False, d.then)
 
-    def cost_snapshot(self) -> dict[str, float | int | None]:
-        """`cost_summary` of the thread's latest decisions."""
-        return cost_summary(self.ahead_costs)
-
     @property
     def size(self) -> int:
         """Policies and decisions held (bounded by what the supervisor keeps)."""

@@ -270,12 +270,8 @@ class Races:
         slots = self._cores_for_next()
         if not slots:
             return
-        roadmap = self._bg.arm if ROADMAP_SLOT in slots else None
-        ready = self._bg.ready and roadmap is not None
-        outlook = self._bg.outlook.request() if roadmap and not ready else (None, None)
-        key = (len(slots), DEFAULT_DEADLINE_MS, roadmap, ready, self.context, (), *outlook)
         try:
-            alloc = self._requests.get(key) or self._new_request(*key)
+            alloc = self._request(slots, DEFAULT_DEADLINE_MS, self.context, ())
         except ValueError:  # a portfolio no default query could race (none to prime)
             return
         self.decisions.prime(policy, alloc)
@@ -371,12 +367,7 @@ class Races:
         )
         context, fallbacks = (qc.context, qc.fallbacks) if qc else (self.context, ())
         slots = self._cores_for_next()
-        roadmap = self._bg.arm if ROADMAP_SLOT in slots else None
-        ready = self._bg.ready and roadmap is not None
-        # what growth would still cost and serve, for a policy deciding whether to grow
-        outlook = self._bg.outlook.request() if roadmap and not ready else (None, None)
-        key = (len(slots), float(req.deadline_ms), roadmap, ready, context, fallbacks, *outlook)
-        alloc = self._requests.get(key) or self._new_request(*key)
+        alloc = self._request(slots, float(req.deadline_ms), context, fallbacks)
         race = Race(next(self._rids), req, fut, submitted, now, w.deadline, alloc, policy)
         race.slots = slots
         if qc is not None:
@@ -447,6 +438,17 @@ class Races:
         for race in list(self.running):
             if not race.done:
                 self._answer_unreachable(race)
+
+    def _request(
+        self, slots: list[int], deadline_ms: float, context: str, fallbacks: tuple[str, ...]
+    ) -> AllocationRequest:
+        """The request a race on `slots` makes now: the roadmap as it is, and for one not
+        ready what growth would still cost and serve (for a policy deciding whether to grow)."""
+        roadmap = self._bg.arm if ROADMAP_SLOT in slots else None
+        ready = self._bg.ready and roadmap is not None
+        outlook = self._bg.outlook.request() if roadmap and not ready else (None, None)
+        key = (len(slots), deadline_ms, roadmap, ready, context, fallbacks, *outlook)
+        return self._requests.get(key) or self._new_request(*key)
 
     def _new_request(
         self,

@@ -52,7 +52,7 @@ from metaplanner.policies.statistics import TimeToSolutionStats
 from metaplanner.race import wire
 from metaplanner.race.background import Background
 from metaplanner.race.combiner import Clock, Combiner
-from metaplanner.race.decisions import Decisions
+from metaplanner.race.decisions import Decisions, cost_summary
 from metaplanner.race.environment import EnvironmentFactory
 from metaplanner.race.events import Observer, Observers
 from metaplanner.race.latency import Latencies
@@ -465,7 +465,7 @@ class Supervisor:
                     "drawn_ahead": self._decisions.drawn_ahead,
                     "reused": self._decisions.reused,
                     "inline": self._decisions.inline,
-                    "ahead_ms": self._decisions.cost_snapshot(),
+                    "ahead_ms": cost_summary(self._decisions.ahead_costs),
                     "last": self._races.last_decision,
                 },
                 "sizes": self._sizes(),
