@@ -49,9 +49,14 @@ REFILL_BASES = 64
 class AdaptiveConfig:
     """Knobs of the adaptive policy (all have defaults; `adaptive:key=value,...` sets them).
 
-    explore_every: forced-exploration floor [queries]: a candidate (single-query arm, or the
-        roadmap query when ready) not run in this many queries of the pooled context gets
-        one core of the next query (the stalest one, one per query). 0 disables the floor.
+    explore_every: forced-exploration floor [races]: a candidate (single-query arm, or the
+        roadmap query when ready) not run in this many races of the pooled context gets
+        one core of the next decision's first race (the stalest one, one per decision). 0
+        disables the floor. 75: the floor once counted decisions, and 25 of them were ~70
+        races (one decision drawn ahead serves several); counted in races, 25 made it
+        worse on vishard10-two-walls switching (race-bench --runs 3, seed 1: p95 25.7
+        against 13.2 ms at 75, 1.95 [1.65, 2.24]) and about the same on the other five
+        solvable target rows (ratios 0.82-1.14).
     p_tolerance: allocations whose expected P(path within T) is within this of the best are
         tie-broken by the race's time to a path with probability rank_quantile (then by
         more distinct arms).
@@ -124,9 +129,17 @@ class AdaptiveConfig:
         decisions thread draws the next (race/decisions.py: one decision served 4-15 races
         in a row under a closed loop) get the evidence's allocation (`reuse_jobs`). False =
         every race that takes it repeats the exploration.
+    explore_beside_favourite: True (default) = a race the optimistic prior steers off the
+        evidence keeps, on one core, the job the evidence alone backs most on a single core,
+        and explores on the others: on vishard10-two-walls random an exploring race put its
+        two cores on RRT-vis and RRT-cla, both proven but heavy-tailed there, and timed out
+        on a query the evidence's BiRRT-vis solves in tens of ms. False = the exploring
+        decision may leave the favourite out. On race-bench's p95 it measured even (six
+        solvable target rows, seeds 1 and 2, --runs 3: on over off from 0.72 to 2.02,
+        geometric mean 1.03, each run's p95 moving 20-60 % within a row).
     """
 
-    explore_every: int = 25
+    explore_every: int = 75
     p_tolerance: float = 0.005
     grow_loss: float = 0.02
     roadmap_payoff: float = 2.0
@@ -143,6 +156,7 @@ class AdaptiveConfig:
     restarts: bool = True
     query_fallback: bool = True
     explore_once: bool = True
+    explore_beside_favourite: bool = True
 
     def __post_init__(self) -> None:
         if self.explore_every < 0:
@@ -236,8 +250,9 @@ class AdaptivePolicy(PolicyBase):
     50 ms), then more distinct untried arms, more distinct arms, at random.
     Exploration: the draws include the statistics' optimistic prior atom, whose share grows
     back as an arm's evidence ages (context-scoped forgetting), so an arm not run for a while
-    gains expected value until it is tried again; plus the `explore_every` floor. A cold start
-    (no data) sees every arm as certain to solve at once and races distinct arms.
+    gains expected value until it is tried again; plus the `explore_every` floor. An exploring
+    race keeps on one core the job the evidence alone backs most (`explore_beside_favourite`).
+    A cold start (no data) sees every arm as certain to solve at once and races distinct arms.
     Roadmap share (roadmap not ready, >= 2 cores, every arm tried: before that each P is the
     optimistic prior's and growing would leave the query to an untried arm alone): with
     P_full the best P on all cores,
@@ -274,6 +289,10 @@ class AdaptivePolicy(PolicyBase):
         self.reuse_jobs: tuple[Job, ...] | None = None
 
     def observe(self, req: AllocationRequest, outcomes: Sequence[JobOutcome]) -> None:
+        """A race ran: the `explore_every` floor counts it and the jobs it really ran (a
+        decision drawn ahead serves several races, some with its `reuse_jobs`: counted at
+        the decision, the floor came round once in ~70 races instead of 25)."""
+        self._note_run(req.pooled_context, [o.job for o in outcomes])
         for o in outcomes:
             if o.job.kind == "roadmap_query" and o.status == "failed":
                 old = self._misses.get(req.pooled_context, ())
@@ -299,10 +318,13 @@ class AdaptivePolicy(PolicyBase):
         q = n if req.roadmap_arm else None
         decision: dict[str, object] = {"roadmap_grow": False}
         grow = False
+        plain = self._plain_best(req, look, evidence, rng)
         if req.roadmap_ready:
             best = self._best(look, req.cores, q, evidence, rng, n)
+            best = self._beside_favourite(look, best, plain, q, evidence, rng, n)
         else:
             best = self._best(look, req.cores, None, evidence, rng, n)
+            best = self._beside_favourite(look, best, plain, None, evidence, rng, n)
             # while an arm is untried, every P compared here is the optimistic prior's (1):
             # growing would leave the query to one untried arm on one core
             untried_arms = cfg.cautious_start and bool(evidence.untried[:n].any())
@@ -325,7 +347,6 @@ class AdaptivePolicy(PolicyBase):
             assert req.roadmap_arm is not None
             jobs.append(Job("roadmap_grow", req.roadmap_arm))
         forced = self._explore(req, jobs, cands, look, rng)
-        self._note_run(req.pooled_context, jobs)
         p, t = (float(v[0]) for v in look.score(_counts(jobs, cands)))
         decision.update(
             jobs=[str(j) for j in jobs],
@@ -336,7 +357,7 @@ class AdaptivePolicy(PolicyBase):
             contexts={c: round(w, 3) for c, w in self._contexts(req, stats)},
         )
         if not grow:
-            self._plan_reuse(req, jobs, cands, look, evidence, rng, decision)
+            self._plan_reuse(jobs, cands, look, plain, decision)
         miss = self._miss_ms(req)
         if miss is not None and req.roadmap_arm:
             decision["query_miss_ms"] = round(miss, 3)
@@ -387,41 +408,77 @@ class AdaptivePolicy(PolicyBase):
             return None
         best = self._rank(look, np.asarray([c for _, c in options]), evidence, rng)
         k = next(k for k, c in options if tuple(c) == best.counts)
-        self._note_run(req.pooled_context, [cands[k]], count_query=False)
         return cands[k]
 
     # -- parts -----------------------------------------------------------------------------
     def _plan_reuse(
         self,
-        req: AllocationRequest,
         jobs: Sequence[Job],
         cands: Sequence[Job],
         look: Outlook,
-        evidence: _Evidence,
-        rng: np.random.Generator,
+        plain: _Scored | None,
         decision: dict[str, object],
     ) -> None:
-        """explore_once: where the evidence alone (the draws without the prior atom) favours
-        other jobs than the decision's, those are the reusing races' (`reuse_jobs`, and
-        `reused` in the decision, scored on the decision's draws). Not before an arm has
+        """explore_once: where the evidence alone (`plain`: the draws without the prior atom)
+        favours other jobs than the decision's, those are the reusing races' (`reuse_jobs`,
+        and `reused` in the decision, scored on the decision's draws). Not before an arm has
         solved (a cold start explores in every race) nor where the map's growth was chosen."""
-        plain = look.evidence
-        if plain is None or not evidence.proven.any():
+        if plain is None:
             return
-        q = len(req.arms) if req.roadmap_arm and req.roadmap_ready else None
-        best = self._best(plain, req.cores, q, evidence, rng, len(req.arms))
-        if best.p <= 0.0:
-            return
-        counts = np.asarray(best.counts)[None, :]
+        counts = np.asarray(plain.counts)[None, :]
         if np.array_equal(counts, _counts(jobs, cands)):
             return
-        self.reuse_jobs = tuple(_jobs(best.counts, cands))
+        self.reuse_jobs = tuple(_jobs(plain.counts, cands))
         p, t = (float(v[0]) for v in look.score(counts))
         decision["reused"] = {
             "jobs": [str(j) for j in self.reuse_jobs],
             "predicted_p_deadline": round(p, 6),
             "expected_ms": round(t, 3),
         }
+
+    def _beside_favourite(
+        self,
+        look: Outlook,
+        best: _Scored,
+        plain: _Scored | None,
+        query: int | None,
+        evidence: _Evidence,
+        rng: np.random.Generator,
+        n_solve: int,
+    ) -> _Scored:
+        """explore_beside_favourite: `best` (of two cores or more) where it has the
+        favourite, the job of `plain` (the evidence's own best allocation) that the evidence
+        backs most alone; else the favourite plus the best of the other cores beside it,
+        scored on `look` (with the prior)."""
+        cores = sum(best.counts)
+        if not self.config.explore_beside_favourite or plain is None or cores < 2:
+            return best
+        assert look.evidence is not None  # plain was found on it
+        ks = np.flatnonzero(plain.counts)
+        alone = np.zeros((len(ks), len(plain.counts)), dtype=int)
+        alone[np.arange(len(ks)), ks] = 1
+        fav = int(np.argmax(self._rank(look.evidence, alone, evidence, rng).counts))
+        if best.counts[fav] > 0:
+            return best
+        rest = self._best(look, cores - 1, None if fav == query else query, evidence, rng, n_solve)
+        counts = np.asarray(rest.counts)
+        counts[fav] += 1
+        return self._rank(look, counts[None, :], evidence, rng)
+
+    def _plain_best(
+        self,
+        req: AllocationRequest,
+        look: Outlook,
+        evidence: _Evidence,
+        rng: np.random.Generator,
+    ) -> _Scored | None:
+        """The best allocation of the draws without the prior atom (explore_once's outlook),
+        once an arm has solved (before, no evidence backs anything); None without."""
+        if look.evidence is None or not evidence.proven.any():
+            return None
+        q = len(req.arms) if req.roadmap_arm and req.roadmap_ready else None
+        best = self._best(look.evidence, req.cores, q, evidence, rng, len(req.arms))
+        return best if best.p > 0.0 else None
 
     def _keep_basis(self, req: AllocationRequest, basis: _Basis) -> None:
         """Replaced whole (the races' thread reads it beside the decisions thread)."""
@@ -607,14 +664,13 @@ class AdaptivePolicy(PolicyBase):
         pick = int(rng.choice(np.flatnonzero(top)))
         return _Scored(tuple(int(v) for v in counts[pick]), float(p[pick]), float(t[pick]))
 
-    def _note_run(self, context: str, jobs: Sequence[Job], count_query: bool = True) -> None:
+    def _note_run(self, context: str, jobs: Sequence[Job]) -> None:
         q = self._queries.get(context, 0)
         last = self._last_run.setdefault(context, {})
         for j in jobs:
             if j.stats_key is not None:
                 last[j.stats_key] = q
-        if count_query:
-            self._queries[context] = q + 1
+        self._queries[context] = q + 1
 
     def _explore(
         self,

@@ -161,21 +161,48 @@ def synthetic_arms(good="A") -> dict[str, Draw]:
     return {k: lognormal(m) for k, m in sorted(medians.items())}
 
 
-def test_adaptive_converges_to_the_best_allocation_and_keeps_exploring():
+@pytest.mark.parametrize("every", [25, None])  # None: the default floor (75 races)
+def test_adaptive_converges_to_the_best_allocation_and_keeps_exploring(every):
     rng = np.random.default_rng(11)
-    race = Race(AdaptivePolicy(), synthetic_arms("A")).run(300, rng)
+    cfg = AdaptiveConfig() if every is None else AdaptiveConfig(explore_every=every)
+    race = Race(AdaptivePolicy(cfg), synthetic_arms("A")).run(300, rng)
     last = [names(j) for j in race.history[-100:]]
     # exploitation: the best arm in (nearly) every race, on both cores in most
     assert sum("A" in x for x in last) >= 70
     assert Counter(last).most_common(1)[0][0] == ("A", "A")
     assert sum(x == ("A", "A") for x in last) >= 55
-    # every arm is still run now and then, never starved longer than the floor (25 queries,
-    # one forced arm per query: two arms stale at once, the second waits one query more)
+    # every arm is still run now and then, never starved longer than the floor (in races,
+    # one forced arm per decision: two arms stale at once, the second waits one race more)
     runs = Counter(j.arm for jobs in race.history for j in jobs)
-    assert min(runs.values()) >= 10, runs
+    assert min(runs.values()) >= 4, runs
     for arm in "ABC":
         idx = [i for i, jobs in enumerate(race.history) if any(j.arm == arm for j in jobs)]
-        assert max(np.diff([0, *idx, len(race.history) - 1])) <= 27, arm
+        assert max(np.diff([0, *idx, len(race.history) - 1])) <= cfg.explore_every + 2, arm
+
+
+def test_the_exploration_floor_counts_the_races_a_decision_served():
+    """One decision drawn ahead serves several races (race/decisions.py). The floor counts
+    the races observed and the jobs they really ran: after 30 races of A alone under one
+    decision, B (not run for more than explore_every=25 of them) gets a core of the next."""
+    rng = np.random.default_rng(2)
+    stats = TimeToSolutionStats()
+    for _ in range(40):
+        stats.record("A", "c", float(rng.lognormal(math.log(5.0), 0.3)), False)
+    stats.record("B", "c", 50.0, False)
+    req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
+    pol = make_policy("adaptive:explore_every=25,explore_weight=0.01")
+    assert names(pol.allocate(req, stats, rng)) == ("A", "A")
+    ran_a = [
+        JobOutcome(Job("solve", "A"), 5.0, "solved"),
+        JobOutcome(Job("solve", "A"), 5.0, "cancelled"),
+    ]
+    for _ in range(24):
+        pol.observe(req, ran_a)
+    assert names(pol.allocate(req, stats, rng)) == ("A", "A")
+    for _ in range(6):
+        pol.observe(req, ran_a)
+    assert names(pol.allocate(req, stats, rng)) == ("A", "B")
+    assert pol.last_decision["forced_exploration"] == "B"
 
 
 def test_adaptive_beats_a_fixed_bad_choice_and_round_robin():
@@ -197,11 +224,14 @@ def test_adaptive_beats_a_fixed_bad_choice_and_round_robin():
 
 def test_adaptive_follows_a_switch_of_the_best_arm():
     """Three seeds: in about one seed of ten an exploration streak holds "both cores on C"
-    to 63-73 of the last 100 races, so the median over seeds is what is asserted."""
+    to 63-73 of the last 100 races, so the median over seeds is what is asserted. The floor
+    sets how soon a switch is found: at 25 races within 3-35 races on five seeds, at the
+    default 75 within 13-182 (race-bench's switching streams measured no better at 25)."""
     both_on_c = []
     for seed in (13, 14, 15):
         rng = np.random.default_rng(seed)
-        race = Race(AdaptivePolicy(), synthetic_arms("A")).run(200, rng)
+        race = Race(AdaptivePolicy(AdaptiveConfig(explore_every=25)), synthetic_arms("A"))
+        race.run(200, rng)
         assert sum("A" in names(j) for j in race.history[-50:]) >= 33
         race.run(200, rng, arms=synthetic_arms("C"))
         after = [names(j) for j in race.history[200:]]
@@ -241,8 +271,11 @@ def test_adaptive_explores_untried_arms_beside_one_that_has_solved():
         req = AllocationRequest(2, 1000.0, ("A", "B", "C", "D"), "c")
         arms = sorted(j.arm for j in pol.allocate(req, stats, rng))
         assert arms[0] == "A" and arms[1] in ("B", "C", "D"), arms
-        bold = AdaptivePolicy(AdaptiveConfig(cautious_start=False))
+        # the untried arms first: both knobs off (either keeps the proven arm on a core)
+        bold = AdaptivePolicy(AdaptiveConfig(cautious_start=False, explore_beside_favourite=False))
         assert "A" not in {j.arm for j in bold.allocate(req, stats, rng)}
+        kept = AdaptivePolicy(AdaptiveConfig(cautious_start=False))
+        assert "A" in {j.arm for j in kept.allocate(req, stats, rng)}
 
 
 def test_adaptive_grows_the_roadmap_when_a_core_can_be_spared_then_races_its_query():
@@ -318,8 +351,9 @@ def test_adaptive_grows_the_roadmap_only_when_it_will_be_ready_in_time_to_pay():
 
 def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant():
     """B has 8 samples aged by 120 newer ones of A: its evidence weighs less than the prior
-    atom of one pseudo-sample, so it is drawn as if it solved at once and races on both cores;
-    a lighter atom keeps A, the arm the evidence backs, on a core."""
+    atom of one pseudo-sample, so it is drawn as if it solved at once and, left free, races on
+    both cores; a lighter atom keeps A, the arm the evidence backs, on a core. With
+    explore_beside_favourite (default) the heavy atom explores B beside A instead."""
     rng = np.random.default_rng(3)
     stats = TimeToSolutionStats()
     for _ in range(8):
@@ -328,12 +362,18 @@ def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant(
         stats.record("A", "c", float(rng.lognormal(math.log(10.0), 0.5)), False)
     req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
 
-    def b_on_both(weight: float) -> int:
-        pol = AdaptivePolicy(AdaptiveConfig(explore_every=0, explore_weight=weight))
-        return sum(names(pol.allocate(req, stats, rng)) == ("B", "B") for _ in range(50))
+    def races(weight: float, beside: bool = False) -> Counter:
+        pol = make_policy(
+            f"adaptive:explore_every=0,explore_weight={weight},"
+            f"explore_beside_favourite={str(beside).lower()}"
+        )
+        return Counter(names(pol.allocate(req, stats, rng)) for _ in range(50))
 
-    assert b_on_both(1.0) >= 10
-    assert b_on_both(0.05) <= 2
+    assert races(1.0)[("B", "B")] >= 10
+    assert races(0.05)[("B", "B")] <= 3
+    kept = races(1.0, beside=True)
+    assert kept[("B", "B")] <= 3  # (the evidence's own draws back B alone now and then)
+    assert kept[("A", "B")] >= 25
     with pytest.raises(ValueError, match="explore_weight"):
         AdaptiveConfig.parse("explore_weight=0")
 
