@@ -237,16 +237,33 @@ def test_the_warm_up_builds_the_path_certifier_the_first_job_would_build():
     assert ws.world._certifier is built
 
 
-def test_the_warm_up_loads_what_the_maps_first_build_would_import():
+def test_the_warm_up_loads_what_the_maps_first_build_and_query_would_import():
     """In a fresh process (the test process has scipy loaded already): the KD-tree's module
-    was imported by the map's first build, 50-100 ms in which its cancel could not act."""
+    was imported by the map's first build, 50-100 ms in which its cancel could not act, and
+    the graph search's by its first query (24 ms against 1 for the next). Neither the first
+    query nor the first solve after it imports anything."""
     code = (
         "import sys\n"
-        "from tests.race.test_worker import _state\n"
+        "from metaplanner.planning.cancel import CancelToken\n"
+        "from tests.race.test_worker import _grow, _query, _state\n"
         "ws = _state()\n"
         "assert 'scipy.spatial' not in sys.modules\n"
         "ws.warm_up()\n"
         "assert 'scipy.spatial' in sys.modules\n"
+        "while not ws.roadmap_info().ready:\n"
+        "    ws.run(_grow(2), CancelToken())\n"
+        "before = set(sys.modules)\n"
+        "sc = ws.scenario\n"
+        "assert _query(ws, sc.start, sc.goal).status == 'solved'\n"
+        "new = sorted(set(sys.modules) - before)\n"
+        "assert not new, new\n"
+        "from metaplanner.race import wire\n"
+        "before = set(sys.modules)\n"
+        "job = wire.Solve(job='s', arm='BiRRT-vis', start=list(sc.start), goal=list(sc.goal),"
+        " budget_ms=5000, seed=3)\n"
+        "assert ws.run(job, CancelToken()).status == 'solved'\n"
+        "new = sorted(set(sys.modules) - before)\n"
+        "assert not new, new\n"
     )
     root = Path(__file__).resolve().parents[2]
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True)

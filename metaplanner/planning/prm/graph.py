@@ -31,8 +31,12 @@ def _resized(a: np.ndarray, cap: int) -> np.ndarray:
 
 
 def load_index() -> None:
-    """Load the KD-tree's module now (scipy.spatial: 50-100 ms of imports): loaded at a map's
-    first build instead, it was time in which that job's cancel could not act."""
+    """Load the KD-tree's module (scipy.spatial: 50-100 ms of imports) and the graph search's
+    (scipy.sparse.csgraph: ~25 ms) now. Loaded by a map's first build, it was time in which
+    that job's cancel could not act; by its first query, that query took 24 ms where the
+    next took 1 (vishard10-two-walls), and the adaptive policy read the map's first sample,
+    censored at a faster arm's time, as a map that often never answers."""
+    import scipy.sparse.csgraph
     import scipy.spatial  # noqa: F401
 
 
