@@ -118,11 +118,15 @@ class AdaptiveConfig:
         before, lower with 0.95 on five, higher on one).
     grid_points: points of the time grid the curves are drawn and scored on, 0 to the deadline
         (hedging.GRID_POINTS, 96 by default: 7.5 % apart; see `draws` for 48).
-    hazard_tail: True = beyond an arm's last observation its drawn curves fall at the arm's
-        own observed hazard, shrunk toward the decision's arms' pooled hazard (one solve's
-        worth, statistics.TAIL_PRIOR_EVENTS); False (default) = flat to the deadline (an arm
+    hazard_tail: True (default) = beyond an arm's last observation its drawn curves fall at
+        the arm's own observed hazard, shrunk toward the decision's arms' pooled hazard (one
+        solve's worth, statistics.TAIL_PRIOR_EVENTS); False = flat to the deadline: an arm
         whose longest run was censored at an incumbent's fast time reads as never solving
-        after it).
+        after it. A roadmap query races beside a fast arm, which censors it whenever it wins:
+        with flat tails a map that had answered 4 of its 7 queries in 4-8 ms lost its core
+        to an arm of median 14 ms (test_policies). On race-bench p95 it measured even (twelve
+        target-row A/Bs of --runs 3 in one stop, adaptive over hazard_tail: 0.84-1.22,
+        geometric mean ~1.01; 1.14 and 1.16 on vishard10-two-walls in the stop before).
     explore_once: True (default) = a decision that the optimistic prior or the exploration
         floor steered off what the evidence alone favours (the same draws without the prior
         atom) explores in the first race that takes it; the races that reuse it before the
@@ -151,7 +155,7 @@ class AdaptiveConfig:
     cautious_start: bool = True
     grow_outlook: bool = True
     explore_weight: float = 0.25
-    hazard_tail: bool = False
+    hazard_tail: bool = True
     rank_quantile: float = 0.95
     restarts: bool = True
     query_fallback: bool = True

@@ -400,6 +400,31 @@ def test_adaptive_hazard_tail_keeps_an_arm_that_lost_to_the_incumbent_in_play():
     assert with_b(True) >= 40
 
 
+def test_a_map_cut_short_by_a_faster_arm_keeps_its_core_with_the_hazard_tail():
+    """The roadmap query answered 4 of its 7 races in 4-8.4 ms; BiRRT-vis (median 7 ms) won
+    the other 3 first, the last at 9.1 ms. Flat tails read the map as never answering after
+    9.1 ms in one race of four, and race BiRRT-cla (median 14 ms) beside BiRRT-vis instead;
+    the hazard tail (the default) keeps the map on a core."""
+    rng = np.random.default_rng(3)
+    stats = TimeToSolutionStats()
+    for i in range(150):
+        stats.record("BiRRT-vis", "c", float(rng.lognormal(math.log(7.0), 0.5)), i % 2 == 1)
+    for i in range(10):
+        stats.record("BiRRT-cla", "c", float(rng.lognormal(math.log(14.0), 0.6)), i % 2 == 1)
+    for t, censored in [(9.1, 1), (2.6, 1), (8.4, 0), (6.0, 1), (4.0, 0), (5.9, 0), (4.0, 0)]:
+        stats.record("PRM-vis/query", "c", t, bool(censored))
+    req = AllocationRequest(2, 1000.0, ("BiRRT-vis", "BiRRT-cla"), "c", "PRM-vis", True)
+
+    def with_map(options: str) -> int:
+        pol = make_policy(f"adaptive:explore_every=0{options}")
+        return sum(
+            "roadmap_query(PRM-vis)" in names(pol.allocate(req, stats, rng)) for _ in range(20)
+        )
+
+    assert with_map("") >= 18
+    assert with_map(",hazard_tail=false") <= 2
+
+
 @pytest.mark.parametrize("cores", [1, 2, 3, 4])
 def test_adaptive_returns_exactly_cores_jobs(cores):
     rng = np.random.default_rng(16)
