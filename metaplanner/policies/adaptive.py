@@ -279,7 +279,9 @@ class AdaptivePolicy(PolicyBase):
         self.config = config or AdaptiveConfig()
         self.name = "adaptive"
         self.query_aware = self.config.query_aware
-        self._queries: dict[str, int] = {}
+        self._races: dict[
+            str, int
+        ] = {}  # per pooled context, the races observed (the floor's clock)
         self._last_run: dict[str, dict[str, int]] = {}
         # per pooled context, the latest roadmap-query misses' durations [ms]; a tuple
         # replaced whole (the races' refills read it beside the decisions' thread)
@@ -322,13 +324,11 @@ class AdaptivePolicy(PolicyBase):
         q = n if req.roadmap_arm else None
         decision: dict[str, object] = {"roadmap_grow": False}
         grow = False
-        plain = self._plain_best(req, look, evidence, rng)
-        if req.roadmap_ready:
-            best = self._best(look, req.cores, q, evidence, rng, n)
-            best = self._beside_favourite(look, best, plain, q, evidence, rng, n)
-        else:
-            best = self._best(look, req.cores, None, evidence, rng, n)
-            best = self._beside_favourite(look, best, plain, None, evidence, rng, n)
+        ready_q = q if req.roadmap_ready else None  # the map's query races once it is ready
+        plain = self._plain_best(look, req.cores, ready_q, evidence, rng, n)
+        best = self._best(look, req.cores, ready_q, evidence, rng, n)
+        best = self._beside_favourite(look, best, plain, ready_q, evidence, rng, n)
+        if not req.roadmap_ready:
             # while an arm is untried, every P compared here is the optimistic prior's (1):
             # growing would leave the query to one untried arm on one core
             untried_arms = cfg.cautious_start and bool(evidence.untried[:n].any())
@@ -471,17 +471,18 @@ class AdaptivePolicy(PolicyBase):
 
     def _plain_best(
         self,
-        req: AllocationRequest,
         look: Outlook,
+        cores: int,
+        query: int | None,
         evidence: _Evidence,
         rng: np.random.Generator,
+        n_solve: int,
     ) -> _Scored | None:
         """The best allocation of the draws without the prior atom (explore_once's outlook),
         once an arm has solved (before, no evidence backs anything); None without."""
         if look.evidence is None or not evidence.proven.any():
             return None
-        q = len(req.arms) if req.roadmap_arm and req.roadmap_ready else None
-        best = self._best(look.evidence, req.cores, q, evidence, rng, len(req.arms))
+        best = self._best(look.evidence, cores, query, evidence, rng, n_solve)
         return best if best.p > 0.0 else None
 
     def _keep_basis(self, req: AllocationRequest, basis: _Basis) -> None:
@@ -669,12 +670,12 @@ class AdaptivePolicy(PolicyBase):
         return _Scored(tuple(int(v) for v in counts[pick]), float(p[pick]), float(t[pick]))
 
     def _note_run(self, context: str, jobs: Sequence[Job]) -> None:
-        q = self._queries.get(context, 0)
+        q = self._races.get(context, 0)
         last = self._last_run.setdefault(context, {})
         for j in jobs:
             if j.stats_key is not None:
                 last[j.stats_key] = q
-        self._queries[context] = q + 1
+        self._races[context] = q + 1
 
     def _explore(
         self,
@@ -690,7 +691,7 @@ class AdaptivePolicy(PolicyBase):
         every = self.config.explore_every
         if every == 0:
             return None
-        q = self._queries.get(req.pooled_context, 0)
+        q = self._races.get(req.pooled_context, 0)
         last = self._last_run.get(req.pooled_context, {})
         eligible = [j for j in cands if j.kind == "solve" or req.roadmap_ready]
         running = {j.stats_key for j in jobs}
