@@ -310,6 +310,7 @@ def pool_runs(
                 for k in ("before_tuning", "after_tuning", "recent")
             },
             "paths_learned": sum(q["paths_learned"] for q in rq),
+            "recent_by_run": [list(q["recent"]) for q in rq],
         }
     out["p95_by_run"] = [s["p95_ms"] for s in summaries]
     extra: dict[str, Any] = {
@@ -546,12 +547,12 @@ def format_report(result: dict[str, Any]) -> str:
                 lines.append(
                     f"{'':<18} roadmap queries connected: {b_ok}/{b_n} before the PRM tuner's "
                     f"first change, {a_ok}/{a_n} after ({p.get('prm_tuning', 0)} changes), "
-                    f"{r_ok}/{r_n} of the last {r_n}"
+                    f"{r_ok}/{r_n} of the last {r_n}" + _each_run(rq)
                 )
             elif b_n:
                 lines.append(
                     f"{'':<18} roadmap queries connected: {b_ok}/{b_n} (no tuner), "
-                    f"{r_ok}/{r_n} of the last {r_n}"
+                    f"{r_ok}/{r_n} of the last {r_n}" + _each_run(rq)
                 )
             by_run = p.get("p95_by_run") or []
             if len(by_run) > 1:
@@ -598,6 +599,14 @@ def format_report(result: dict[str, Any]) -> str:
         f"p50 {o['p50']} ms, p95 {o['p95']} ms",
     ]
     return "\n".join(lines)
+
+
+def _each_run(rq: dict[str, Any]) -> str:
+    """The last queries' connections of each run (pooled figures hide a run that failed)."""
+    by_run = rq.get("recent_by_run") or []
+    if len(by_run) < 2:
+        return ""
+    return " (each run: " + ", ".join(f"{ok}/{n}" for ok, n in by_run) + ")"
 
 
 def _missed_text(m: dict[str, Any]) -> str:

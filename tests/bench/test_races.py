@@ -151,6 +151,10 @@ def test_runs_pool_fresh_supervisors_on_the_same_queries(tmp_path, capsys):
         assert p["queries"] == 4 and len(p["p95_by_run"]) == 2
         assert sum(p["wins"].values()) == p["solved"]
         assert min(p["p95_by_run"]) <= p["max_ms"]
+        if "roadmap_queries" in p:  # a supervisor's: the map's last queries of each run too
+            rq = p["roadmap_queries"]
+            assert len(rq["recent_by_run"]) == 2
+            assert [sum(c) for c in zip(*rq["recent_by_run"], strict=True)] == rq["recent"]
     assert main([*argv[:-1], "0"]) == 2
     assert "--runs must be at least 1" in capsys.readouterr().err
 
