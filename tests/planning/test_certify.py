@@ -15,6 +15,7 @@ from metaplanner import app
 from metaplanner.model.geometry import Pose, Shape
 from metaplanner.model.scene import Mutation, MutationOp
 from metaplanner.planning import certify
+from metaplanner.planning.collision.prims import HIT
 from metaplanner.planning.solving import solve
 from tests.support.collisions import independent_collisions
 
@@ -179,6 +180,55 @@ def test_the_padded_check_follows_scene_updates(planar):
     assert not certify.path_free(world, path)  # a pebble inside the elbow link half-way
     world.scene.apply(Mutation(MutationOp.REMOVE, "pebble"))
     assert certify.path_free(world, path)
+
+
+#: vishard10-two-walls, race-bench's random stream (seed 2), query 88: the goal is 0.47 mm
+#: from an obstacle, and every path into it was refused while a padded cylinder was the
+#: capsule around it (ends grown by its radius, 9 cm, whatever the pad): every policy and
+#: the OMPL baseline timed out on it, 1 s of refused paths, where the arms solve in 3 ms.
+CLOSE_START = [
+    2.94006124307,
+    3.69733894945,
+    -3.23287721879,
+    1.07627257708,
+    2.20730095236,
+    -1.65985006588,
+    2.79940781369,
+    2.98324191553,
+    -1.35860787279,
+    2.20767880823,
+]
+CLOSE_GOAL = [-3.53860175026, -2.45697384936, 3.12488153571, -1.31034770678, -2.35696132513,
+              2.72506133231, 1.75546583871, 3.08729548584, 1.98477295288, -0.07421509949]  # fmt: skip
+
+
+def test_a_padded_core_is_free_wherever_the_clearance_exceeds_its_pads():
+    """A convex shape grown by p stays within about 1.74 p of itself (box corners), so a state
+    whose clearance to the obstacles exceeds 4 p is free on the core padded by p: the goal
+    above, and random states of a robot with a cylinder among its shapes."""
+    sc = app.scenario("vishard10-two-walls")
+    world = app.world_for(sc, sc.scene())
+    assert "cylinder" in {pl.shape.kind for part in sc.robot.parts for pl in part.geometry}
+    rng = np.random.default_rng(3)
+    q = rng.uniform(sc.robot.lower, sc.robot.upper, size=(400, sc.robot.dof))
+    q = np.vstack([np.asarray(CLOSE_GOAL)[None], q[world.validity(q, stop_at_first=False)]])
+    clear = world.clearance(q)
+    assert clear[0] < 1e-3 and len(q) > 50  # the close goal, and not vacuous
+    for pad in (1e-4, 1e-3, 1e-2):
+        near = clear > 4.0 * pad
+        core = world.core.padded(pad)
+        core.follow(world.core)
+        codes = np.zeros(len(q), dtype=np.int64)
+        core.scan_states(np.ascontiguousarray(q), np.arange(len(q)), 0, False, codes)
+        assert near.sum() > 10 and not np.any(codes[near] == HIT), pad
+
+
+def test_a_goal_close_to_an_obstacle_is_reached_with_a_certified_path():
+    sc = app.scenario("vishard10-two-walls")
+    world = app.world_for(sc, sc.scene())
+    r = solve(world, app.registry().get("BiRRT-vis"), CLOSE_START, CLOSE_GOAL, budget_ms=5000)
+    assert r.status.value == "solved" and r.rejected_paths == 0, r.message
+    assert independent_collisions(sc.robot, world.scene, r.path, factor=8.0) == []
 
 
 def test_a_path_through_an_obstacle_is_refused_at_the_first_level_it_meets_it():

@@ -248,10 +248,10 @@ def pad_rows(
 ) -> None:
     """In place: every convex shape row grown by `pad` [m] in every direction, into a superset
     of the shape swept by a ball of that radius (sphere and capsule radii, box half extents,
-    a cylinder as the capsule around it, which the kernels decide exactly); meshes stay as
-    they are. Two padded shapes that do not touch are more than the sum of their pads apart
+    a cylinder's radius and half length: the capsule around it overshot its ends by its
+    radius at any pad, and a state that close to an obstacle never proved free); meshes stay
+    as they are. Two padded shapes that do not touch are more than the sum of their pads apart
     (the certified check, planning/certify.py)."""
-    capsule = SHAPE_KINDS.index("capsule")
     for row in rows:
         kind = SHAPE_KINDS[int(row[kind_col])]
         if kind == "mesh":
@@ -260,13 +260,12 @@ def pad_rows(
         if kind == "box":
             p += pad
             half = p.copy()
+        elif kind == "cylinder":  # radius and half length: round rims overshoot 0.41 pad
+            p[:2] += pad
+            half = np.array([p[0], p[0], p[1]])
         else:
             p[0] += pad
-            if kind == "sphere":
-                half = np.full(3, p[0])
-            else:
-                row[kind_col] = capsule
-                half = np.array([p[0], p[0], p[1] + p[0]])
+            half = np.full(3, p[0]) if kind == "sphere" else np.array([p[0], p[0], p[1] + p[0]])
         row[boxc_col : boxc_col + 3] = 0.0
         row[boxh_col : boxh_col + 3] = half
 
