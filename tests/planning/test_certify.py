@@ -186,18 +186,8 @@ def test_the_padded_check_follows_scene_updates(planar):
 #: from an obstacle, and every path into it was refused while a padded cylinder was the
 #: capsule around it (ends grown by its radius, 9 cm, whatever the pad): every policy and
 #: the OMPL baseline timed out on it, 1 s of refused paths, where the arms solve in 3 ms.
-CLOSE_START = [
-    2.94006124307,
-    3.69733894945,
-    -3.23287721879,
-    1.07627257708,
-    2.20730095236,
-    -1.65985006588,
-    2.79940781369,
-    2.98324191553,
-    -1.35860787279,
-    2.20767880823,
-]
+CLOSE_START = [2.94006124307, 3.69733894945, -3.23287721879, 1.07627257708, 2.20730095236,
+               -1.65985006588, 2.79940781369, 2.98324191553, -1.35860787279, 2.20767880823]  # fmt: skip
 CLOSE_GOAL = [-3.53860175026, -2.45697384936, 3.12488153571, -1.31034770678, -2.35696132513,
               2.72506133231, 1.75546583871, 3.08729548584, 1.98477295288, -0.07421509949]  # fmt: skip
 
