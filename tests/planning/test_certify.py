@@ -15,7 +15,7 @@ from metaplanner import app
 from metaplanner.model.geometry import Pose, Shape
 from metaplanner.model.scene import Mutation, MutationOp
 from metaplanner.planning import certify
-from metaplanner.planning.collision.prims import HIT
+from metaplanner.planning.collision.prims import FREE, HIT
 from metaplanner.planning.solving import solve
 from tests.support.collisions import independent_collisions
 
@@ -219,6 +219,27 @@ def test_a_goal_close_to_an_obstacle_is_reached_with_a_certified_path():
     r = solve(world, app.registry().get("BiRRT-vis"), CLOSE_START, CLOSE_GOAL, budget_ms=5000)
     assert r.status.value == "solved" and r.rejected_paths == 0, r.message
     assert independent_collisions(sc.robot, world.scene, r.path, factor=8.0) == []
+
+
+def test_a_padded_cylinder_grows_its_end_faces_by_the_pad_and_no_more():
+    """vishard10's column (a cylinder, r 9 cm, z from 0 to 0.3 m) with a ball 1 mm below its
+    bottom face: padded by 0.2 mm the state is free (the capsule around the column reached 9
+    cm past that face at any pad), padded by 0.6 mm it touches (the face grows by the pad:
+    the proof needs that)."""
+    sc = app.scenario("vishard10-two-walls")
+    world = app.world_for(sc, sc.scene())
+    ball = Shape("sphere", radius=0.01)
+    world.scene.apply(Mutation(MutationOp.UPSERT, "ball", ball, Pose((0.0, 0.0, -0.011))))
+    q = np.zeros((1, sc.robot.dof))
+    assert world.clearance(q)[0] == pytest.approx(1e-3, abs=1e-5)
+    codes = {}
+    for pad in (2e-4, 6e-4):
+        core = world.core.padded(pad)
+        core.follow(world.core)
+        out = np.zeros(1, dtype=np.int64)
+        core.scan_states(q, np.arange(1), 0, False, out)
+        codes[pad] = int(out[0])
+    assert codes == {2e-4: FREE, 6e-4: HIT}
 
 
 def test_a_path_through_an_obstacle_is_refused_at_the_first_level_it_meets_it():
