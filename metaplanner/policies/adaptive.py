@@ -427,7 +427,7 @@ class AdaptivePolicy(PolicyBase):
         favours other jobs than the decision's, those are the reusing races' (`reuse_jobs`,
         and `reused` in the decision, scored on the decision's draws). Not before an arm has
         solved (a cold start explores in every race) nor where the map's growth was chosen."""
-        if plain is None:
+        if plain is None or not self.config.explore_once:
             return
         counts = np.asarray(plain.counts)[None, :]
         if np.array_equal(counts, _counts(jobs, cands)):
@@ -581,7 +581,7 @@ class AdaptivePolicy(PolicyBase):
             cfg.explore_weight,
             cfg.hazard_tail,
             cfg.grid_points,
-            cfg.explore_once,
+            cfg.explore_once or cfg.explore_beside_favourite,  # both read the evidence alone
         )
         miss = self._miss_ms(req)
         if miss is None or cands[-1].kind != "roadmap_query":

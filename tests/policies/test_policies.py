@@ -362,10 +362,10 @@ def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant(
         stats.record("A", "c", float(rng.lognormal(math.log(10.0), 0.5)), False)
     req = AllocationRequest(2, 1000.0, ("A", "B"), "c")
 
-    def races(weight: float, beside: bool = False) -> Counter:
+    def races(weight: float, beside: bool = False, once: bool = True) -> Counter:
         pol = make_policy(
             f"adaptive:explore_every=0,explore_weight={weight},"
-            f"explore_beside_favourite={str(beside).lower()}"
+            f"explore_beside_favourite={str(beside).lower()},explore_once={str(once).lower()}"
         )
         return Counter(names(pol.allocate(req, stats, rng)) for _ in range(50))
 
@@ -374,6 +374,8 @@ def test_adaptive_explore_weight_sets_how_often_an_aged_arm_is_drawn_as_instant(
     kept = races(1.0, beside=True)
     assert kept[("B", "B")] <= 3  # (the evidence's own draws back B alone now and then)
     assert kept[("A", "B")] >= 25
+    alone = races(1.0, beside=True, once=False)  # it reads the evidence without explore_once
+    assert alone[("B", "B")] <= 3 and alone[("A", "B")] >= 25
     with pytest.raises(ValueError, match="explore_weight"):
         AdaptiveConfig.parse("explore_weight=0")
 
