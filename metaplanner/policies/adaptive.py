@@ -279,9 +279,8 @@ class AdaptivePolicy(PolicyBase):
         self.config = config or AdaptiveConfig()
         self.name = "adaptive"
         self.query_aware = self.config.query_aware
-        self._races: dict[
-            str, int
-        ] = {}  # per pooled context, the races observed (the floor's clock)
+        # per pooled context, the races observed (the floor's clock)
+        self._races: dict[str, int] = {}
         self._last_run: dict[str, dict[str, int]] = {}
         # per pooled context, the latest roadmap-query misses' durations [ms]; a tuple
         # replaced whole (the races' refills read it beside the decisions' thread)
