@@ -139,18 +139,20 @@ PRM_SEARCH_WIDENINGS = 3
 #: map cannot connect start and goal (each try checks the unknown edges of its path in one
 #: batch; the next avoids the blocked ones).
 PRM_LAZY_ROUNDS = 8
-#: Edges re-checked per batched motion call during a repair (the stop is polled between
-#: batches: a cancelled repair stops within a few milliseconds).
+#: Edges re-checked per batched motion call during a repair, at most (the stop is polled
+#: between batches); each batch is sized from the last one's time to take about
+#: PRM_RECHECK_BATCH_MS, starting from PRM_RECHECK_FIRST edges: a fixed 128 edges of
+#: vishard10's arm (long edges of a 10-joint arm, many states each) took up to 22 ms, and a
+#: query sent to the map's core after a scene change waited that long behind the cancel.
 PRM_RECHECK_BATCH = 128
+PRM_RECHECK_FIRST = 4
+PRM_RECHECK_BATCH_MS = 1.0
 #: Initial-state pairs checked per batched motion call while connecting the initial states.
 PRM_CONNECT_BATCH = 64
 #: Factor on the measured displacement bound L of a repair (how far any robot point moves
 #: per unit of weighted-L1 motion): L is measured on 64 random configurations, not bounded
 #: analytically, so twice the worst seen keeps margin for the unseen ones.
 PRM_REPAIR_SAFETY = 2.0
-#: Vertices per batched pose computation when a repair measures clearances (bounds memory
-#: for large maps: 4096 x shapes x obstacles distances).
-PRM_REPAIR_CHUNK = 4096
 
 # -- race: supervisor, slots and workers ---------------------------------------------------------
 #: Single-query arms the daemon races by default: the paper's four RRTs (SamPP Fig. 9: RRT-vis

@@ -128,15 +128,21 @@ class MotionChecker:
         poses = self.geometry_poses(np.atleast_2d(q))
         return _placed(poses, self._gshape_centre), self._gradius
 
-    def shape_bounds(self, q: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Bounding spheres and oriented boxes of every robot shape, from one forward
-        kinematics: (N, G, 3) sphere centres, (G,) radii, (N, G, 3) box centres, (N, G, 3, 3)
-        box rotations (columns: its axes) and (G, 3) half extents. A box is much tighter than
-        the sphere for a flat shape (a door's panel)."""
-        poses = self.geometry_poses(np.atleast_2d(q))
-        spheres = _placed(poses, self._gshape_centre)
-        boxes = _placed(poses, self._gbox_centre)
-        return spheres, self._gradius, boxes, poses[:, :, :3, :3], self._gbox_half
+    def shape_gaps(self, q: np.ndarray, volumes: np.ndarray) -> np.ndarray:
+        """(N, dof), (V, 19) -> (N,) per state, the smallest over robot shapes and volumes
+        of a lower bound of their distance: the largest of sphere to sphere, the robot's
+        sphere to the volume's box and the volume's sphere to the robot's oriented box (a
+        box is much tighter than the sphere for a flat shape: a door's panel). Compiled
+        (kernels.volume_gaps): on vishard10's 17 shapes the same bounds in numpy took 34 ms
+        for a 3,000-vertex map, every scene change, on the map's core."""
+        if len(volumes) == 0:
+            return np.full(len(np.atleast_2d(q)), np.inf)
+        return self.core.volume_gaps(
+            q,
+            (self._gshape_centre, self._gradius),
+            (self._gbox_centre, self._gbox_half),
+            volumes,
+        )
 
     # -- undecided pairs ---------------------------------------------------------------------
     def _settle(self, q: np.ndarray) -> bool:

@@ -171,3 +171,19 @@ class CollisionCore:
     def scan_dense(self, path: np.ndarray, factor: float, pos: int) -> tuple[int, int]:
         self.refresh()
         return K.scan_dense(path, factor, pos, self.rob, self.scn, self.msh, self.buf, self.ibuf)
+
+    def volume_gaps(
+        self,
+        q: np.ndarray,
+        spheres: tuple[np.ndarray, np.ndarray],
+        boxes: tuple[np.ndarray, np.ndarray],
+        volumes: np.ndarray,
+    ) -> np.ndarray:
+        """(N,) per state, a lower bound of the distance between the robot's shapes (their
+        local bounding spheres: centres, radii; boxes: centres, half extents) and the volumes
+        (rows of K.VOL_ROW floats): kernels.volume_gaps."""
+        q = np.ascontiguousarray(np.atleast_2d(q), dtype=float)
+        out = np.empty(len(q))
+        if len(q):
+            K.volume_gaps(q, *spheres, *boxes, np.ascontiguousarray(volumes, float), out, self.rob)
+        return out

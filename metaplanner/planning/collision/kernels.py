@@ -533,3 +533,56 @@ def scan_dense(path, factor, pos, rob, scn, msh, buf, ibuf):
                     return k + i - 1, c
         k += n
     return k, FREE
+
+
+# -- a roadmap's repair: bounds of the distance to changed obstacles ------------------------------
+#: a volume row: sphere centre (3), radius, box centre (3), box rotation (9, row-major: its
+#: columns are the box's axes), box half extents (3)
+VOL_ROW = 19
+
+
+@njit(**JIT)
+def _box_gap(p0, p1, p2, c, R, h):
+    """Distance from point p to the box (centre c, rotation R row-major, half extents h)."""
+    d0, d1, d2 = p0 - c[0], p1 - c[1], p2 - c[2]
+    s = 0.0
+    for i in range(3):
+        x = abs(R[i] * d0 + R[3 + i] * d1 + R[6 + i] * d2) - h[i]
+        if x > 0.0:
+            s += x * x
+    return math.sqrt(s)
+
+
+@njit(**JIT)
+def volume_gaps(Q, sc, sr, bc, bh, vols, out, rob):
+    """Per state Q[i]: the smallest, over robot shapes g and volumes v, of the largest of three
+    lower bounds of their distance: sphere to sphere, g's sphere to v's box, v's sphere to g's
+    box (g's sphere: local centre sc[g], radius sr[g]; g's box: local centre bc[g], half
+    extents bh[g]). 0 or less: they may touch."""
+    n_parts, n_shapes = int(rob[0, ROB_PARTS]), int(rob[0, ROB_SHAPES])
+    fr = np.empty((n_parts, 4, 4))
+    po = np.empty((n_shapes, 4, 4))
+    R = np.empty(9)
+    for i in range(Q.shape[0]):
+        shape_poses(Q, i, rob, fr, po)
+        gap = np.inf
+        for g in range(n_shapes):
+            for r in range(3):
+                for c in range(3):
+                    R[3 * r + c] = po[g, r, c]
+            s0 = R[0] * sc[g, 0] + R[1] * sc[g, 1] + R[2] * sc[g, 2] + po[g, 0, 3]
+            s1 = R[3] * sc[g, 0] + R[4] * sc[g, 1] + R[5] * sc[g, 2] + po[g, 1, 3]
+            s2 = R[6] * sc[g, 0] + R[7] * sc[g, 1] + R[8] * sc[g, 2] + po[g, 2, 3]
+            b0 = R[0] * bc[g, 0] + R[1] * bc[g, 1] + R[2] * bc[g, 2] + po[g, 0, 3]
+            b1 = R[3] * bc[g, 0] + R[4] * bc[g, 1] + R[5] * bc[g, 2] + po[g, 1, 3]
+            b2 = R[6] * bc[g, 0] + R[7] * bc[g, 1] + R[8] * bc[g, 2] + po[g, 2, 3]
+            for v in range(vols.shape[0]):
+                w = vols[v]
+                dx, dy, dz = s0 - w[0], s1 - w[1], s2 - w[2]
+                spheres = math.sqrt(dx * dx + dy * dy + dz * dz) - sr[g] - w[3]
+                in_box = _box_gap(s0, s1, s2, w[4:7], w[7:16], w[16:19]) - sr[g]
+                around = _box_gap(w[0], w[1], w[2], (b0, b1, b2), R, bh[g]) - w[3]
+                pair = max(spheres, in_box, around)
+                if pair < gap:
+                    gap = pair
+        out[i] = gap

@@ -76,6 +76,7 @@ def warm_up() -> None:
     world.check_motions(q, q[::-1])
     world.check_path_dense(q)
     world.core.shape_poses(q[0])
+    world.shape_gaps(q, np.zeros((1, 19)))
     for bi in (False, True):
         RRT(world, RrtParams(max_nodes=200), bi).solve(
             q[0], q[1], np.random.default_rng(0), Stop(0.05)

@@ -22,7 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from metaplanner.constants import PRM_RECHECK_BATCH, PRM_REPAIR_CHUNK, PRM_REPAIR_SAFETY
+from metaplanner.constants import (
+    PRM_RECHECK_BATCH,
+    PRM_RECHECK_BATCH_MS,
+    PRM_RECHECK_FIRST,
+    PRM_REPAIR_SAFETY,
+)
 from metaplanner.model.scene import Obstacle
 from metaplanner.planning.cancel import Stop
 from metaplanner.planning.collision.tables import shape_box
@@ -77,14 +82,11 @@ class Volume:
         bc, h = shape_box(o.shape)
         return cls(rot @ c + t, float(r), rot @ bc + t, rot, np.asarray(h, dtype=float))
 
-
-def _box_gap(
-    points: np.ndarray, centre: np.ndarray, rot: np.ndarray, half: np.ndarray
-) -> np.ndarray:
-    """Distance from points (..., 3) to boxes given by centre (..., 3), rotation (..., 3, 3)
-    and half extents (..., 3), broadcast (0 inside)."""
-    local = np.einsum("...ji,...j->...i", rot, points - centre)
-    return np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=-1)
+    def row(self) -> np.ndarray:
+        """The compiled bounds' row (collision/kernels.py VOL_ROW floats)."""
+        return np.concatenate(
+            [self.centre, [self.radius], self.box_centre, self.rotation.ravel(), self.half]
+        )
 
 
 def clearances(world: World, vertices: np.ndarray, volumes: list[Volume]) -> np.ndarray:
@@ -93,19 +95,7 @@ def clearances(world: World, vertices: np.ndarray, volumes: list[Volume]) -> np.
     bounds; negative or 0 = they may touch)."""
     if not volumes or len(vertices) == 0:
         return np.full(len(vertices), np.inf)
-    out = np.empty(len(vertices))
-    for s in range(0, len(vertices), PRM_REPAIR_CHUNK):
-        chunk = vertices[s : s + PRM_REPAIR_CHUNK]
-        centres, radii, box_c, box_r, box_h = world.shape_bounds(chunk)
-        gap = np.full(len(chunk), np.inf)
-        for v in volumes:
-            spheres = np.linalg.norm(centres - v.centre, axis=2) - radii - v.radius
-            in_box = _box_gap(centres, v.box_centre, v.rotation, v.half) - radii
-            around = _box_gap(v.centre, box_c, box_r, box_h) - v.radius
-            pair = np.maximum(np.maximum(spheres, in_box), around)  # (n, G)
-            gap = np.minimum(gap, pair.min(axis=1))
-        out[s : s + PRM_REPAIR_CHUNK] = gap
-    return out
+    return world.shape_gaps(vertices, np.array([v.row() for v in volumes]))
 
 
 def affected(
@@ -188,12 +178,17 @@ def recheck(
     V = graph.V
     checked, complete = 0, True
     ei = ei[~(drop_v[graph.eu[ei]] | drop_v[graph.ev[ei]])]  # deleted with an end anyway
-    for c0 in range(0, len(ei), PRM_RECHECK_BATCH):
+    c0, size = 0, PRM_RECHECK_FIRST
+    while c0 < len(ei):
         if stop is not None and stop.reason() is not None:
             complete = False
             break
-        batch = ei[c0 : c0 + PRM_RECHECK_BATCH]
+        batch = ei[c0 : c0 + size]
+        c0 += len(batch)
+        t = time.perf_counter()
         ok = probe.check_motions(V[graph.eu[batch]], V[graph.ev[batch]])
+        ms = max((time.perf_counter() - t) * 1000.0, 1e-3)
+        size = int(np.clip(len(batch) * PRM_RECHECK_BATCH_MS / ms, 1, PRM_RECHECK_BATCH))
         checked += len(batch)
         graph.es[batch[ok]] = VALID
         graph.es[batch[~ok]] = UNKNOWN

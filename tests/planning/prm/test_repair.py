@@ -11,6 +11,8 @@ import pytest
 from metaplanner import app
 from metaplanner.model.geometry import Pose, Shape
 from metaplanner.model.scene import Obstacle, Scene
+from metaplanner.planning.collision.tables import shape_box
+from metaplanner.planning.motion import shape_sphere
 from metaplanner.planning.prm.repair import Volume, affected, clearances, displacement_bound
 
 
@@ -82,3 +84,52 @@ def test_boxes_mark_far_fewer_vertices_of_the_door_than_spheres_alone():
     spheres_marked, boxes_marked = int((by_spheres <= 0).sum()), int((by_boxes <= 0).sum())
     assert spheres_marked > len(V) // 4, spheres_marked
     assert boxes_marked * 4 < spheres_marked, (boxes_marked, spheres_marked)
+
+
+def _numpy_clearances(world, q: np.ndarray, volumes: list[Volume]) -> np.ndarray:
+    """The same three bounds as the compiled ones, written out in numpy from the world's
+    shape poses: an independent account of what `clearances` must return."""
+    poses = world.geometry_poses(q)  # (N, G, 4, 4)
+    rot, pos = poses[:, :, :3, :3], poses[:, :, :3, 3]
+    spheres = [shape_sphere(s) for s in world.shapes]
+    boxes = [shape_box(s) for s in world.shapes]
+    sc = np.array([c for c, _ in spheres], dtype=float).reshape(-1, 3)
+    sr = np.array([r for _, r in spheres], dtype=float)
+    bc = np.array([c for c, _ in boxes], dtype=float).reshape(-1, 3)
+    bh = np.array([h for _, h in boxes], dtype=float).reshape(-1, 3)
+    centres = np.einsum("ngij,gj->ngi", rot, sc) + pos
+    box_c = np.einsum("ngij,gj->ngi", rot, bc) + pos
+
+    def gap(points, centre, r, half):  # distance to boxes, in each box's own axes
+        local = np.einsum("...ji,...j->...i", r, points - centre)
+        return np.linalg.norm(np.maximum(np.abs(local) - half, 0.0), axis=-1)
+
+    out = np.full(len(q), np.inf)
+    for v in volumes:
+        by_spheres = np.linalg.norm(centres - v.centre, axis=2) - sr - v.radius
+        in_box = gap(centres, v.box_centre, v.rotation, v.half) - sr
+        around = gap(v.centre, box_c, rot, bh) - v.radius
+        out = np.minimum(out, np.maximum(np.maximum(by_spheres, in_box), around).min(axis=1))
+    return out
+
+
+@pytest.mark.parametrize("name", ["dfl-door-narrow", "scara-door-many", "vishard10-two-walls"])
+def test_compiled_clearances_are_the_bounds_written_out_in_numpy(name):
+    """The compiled bounds (a scene change's marking on the map's core) against numpy's, for
+    obstacles of every primitive kind at random poses and random robot states."""
+    sc = app.scenario(name)
+    world = app.world_for(sc)
+    robot = world.robot
+    rng = np.random.default_rng(11)
+    q = rng.uniform(robot.lower, robot.upper, (250, robot.dof))
+    base = world.shape_spheres(sc.start)[0][0].mean(axis=0)
+    volumes = [Volume.of(o) for o in _obstacles(rng, base, 8)]
+    singly = []
+    for v in volumes:
+        got = clearances(world, q, [v])
+        np.testing.assert_allclose(got, _numpy_clearances(world, q, [v]), rtol=0, atol=1e-9)
+        singly.append(got)
+    both = np.stack(singly)
+    assert np.isfinite(both).all() and (both <= 0).any() and (both > 0).any()
+    np.testing.assert_allclose(clearances(world, q, volumes), both.min(axis=0), rtol=0, atol=0)
+    assert np.all(clearances(world, q, []) == np.inf)

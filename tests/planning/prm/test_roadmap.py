@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from metaplanner.adapters.fcl.world import CollisionWorld
+from metaplanner.constants import PRM_RECHECK_FIRST
 from metaplanner.errors import ParamError
 from metaplanner.model.geometry import Pose, Shape
 from metaplanner.model.metric import Metric
@@ -382,6 +383,34 @@ def test_invalidate_and_recheck_repair_the_map(planar):
         assert_path_ok(world, r.path, start, goal)
     else:
         assert r.status == Status.INFEASIBLE
+
+
+def test_a_cancelled_repair_stops_after_its_first_small_batch(planar):
+    """The stop is polled between batches and the first batch is PRM_RECHECK_FIRST edges (a
+    fixed 128 of vishard10's long edges held the map's core 22 ms past a cancel): a cancel
+    seen at the second poll leaves that many edges checked, the rest unknown for the next
+    repair, which completes."""
+    world = CollisionWorld(planar.robot, planar.scene())
+    rm = Roadmap(world, CLA)
+    rm.build(np.random.default_rng(8), Stop(20.0))
+    n, m = rm.vertex_count, rm.edge_count
+    assert m > 2 * PRM_RECHECK_FIRST
+    rm.invalidate(np.zeros(n, dtype=bool), np.ones(m, dtype=bool))
+
+    class SecondPoll(Stop):
+        polls = 0
+
+        def reason(self):
+            self.polls += 1
+            return Status.CANCELLED if self.polls >= 2 else None
+
+    stop = SecondPoll(10.0)
+    rep = rm.recheck(stop=stop)
+    assert not rep.complete and rep.edges_checked == PRM_RECHECK_FIRST
+    assert int(rm.edge_valid().sum()) == PRM_RECHECK_FIRST
+    rep = rm.recheck(stop=Stop(20.0))
+    assert rep.complete and rep.edges_checked == m - PRM_RECHECK_FIRST
+    assert rm.edge_valid().all() and rm.edge_count == m
 
 
 def test_a_query_checks_the_unknown_edges_of_its_path_itself(planar):
