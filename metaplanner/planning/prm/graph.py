@@ -114,6 +114,8 @@ class RoadmapGraph:
         self._roots = np.zeros(0, dtype=np.int64)
         self._csr_at = -1
         self._csr: csr_matrix | None = None
+        self._lazy_at = -1
+        self._lazy: tuple[csr_matrix, np.ndarray] | None = None
 
     # -- vertices and edges ------------------------------------------------------------------
     def _reserve_vertices(self, extra: int) -> None:
@@ -199,7 +201,10 @@ class RoadmapGraph:
         join."""
         self.es[j] = VALID
         self._union(int(self.eu[j]), int(self.ev[j]))
+        fresh = self._lazy_at == self.version
         self.version += 1
+        if fresh:  # usable or unknown before and after: the lazy search's components stand
+            self._lazy_at = self.version
 
     def relabel(self) -> None:
         """Recompute the union-find forest and the component counts from the usable graph
@@ -349,6 +354,19 @@ class RoadmapGraph:
             self.parent[: self.n] = p  # fully compressed: later finds are one step
             self._roots, self._roots_at = p, self.version
         return self._roots
+
+    def lazy_graph(self) -> tuple[csr_matrix, np.ndarray]:
+        """The usable and the unknown edges (both directions, weighted by cost) and their
+        component labels: what a query that checks the unknown edges of its path (the lazy
+        search) may cross and join (cached per version; an unknown edge checked free leaves
+        both as they were)."""
+        from scipy.sparse.csgraph import connected_components
+
+        if self._lazy_at != self.version or self._lazy is None:
+            csr = self.edge_graph(self.usable_edges() | self.unknown_edges())
+            self._lazy = (csr, connected_components(csr, directed=False)[1])
+            self._lazy_at = self.version
+        return self._lazy
 
     def search_graph(self) -> csr_matrix:
         """The usable edges, both directions, weighted by cost (cached per version)."""

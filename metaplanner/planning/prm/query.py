@@ -81,6 +81,73 @@ def query(
         "start": lambda v: check(start, V[v]),
         "goal": lambda v: check(V[v], goal),
     }
+    if graph.unknown_edges().any():
+        # edges await their re-check: attach by the components the map would have were they
+        # free (one attachment each, usually), and check the unknown edges of the path found;
+        # blocked, the exhaustive attachment on the checked part follows
+        found = _attach(cand, motion, graph.lazy_graph()[1], stop, name)
+        if isinstance(found, RawSolve):
+            return found
+        ends, _, common = found
+        if common >= 0:
+            s, g = ends["start"][common], ends["goal"][common]
+            if roots[s] == roots[g]:  # joined by checked edges already
+                return _shortest(graph, world, s, g, start, goal, stop, name)
+            lazy = _lazy(graph, world, {"start": {0: s}, "goal": {0: g}}, stop, name)
+            if isinstance(lazy, RawSolve):
+                return lazy
+            if lazy is not None:
+                return RawSolve(Status.SOLVED, _states(graph, world, lazy, start, goal))
+            roots = graph.component_roots()  # (the edges it checked free joined theirs)
+    found = _attach(cand, motion, roots, stop, name)
+    if isinstance(found, RawSolve):
+        return found
+    attached, pos, common = found
+    if common < 0 and (lazy := _lazy(graph, world, attached, stop, name)) is not None:
+        if isinstance(lazy, RawSolve):
+            return lazy
+        return RawSolve(Status.SOLVED, _states(graph, world, lazy, start, goal))
+    if common < 0:
+        ns, ng = len(attached["start"]), len(attached["goal"])
+        return RawSolve(
+            Status.INFEASIBLE,
+            message=(
+                f"{name}: start reaches {ns} component(s), goal {ng}, none shared "
+                f"(tried {pos['start']} + {pos['goal']} vertices within {params.max_conn_dist:g} steps)"
+            ),
+        )
+    return _shortest(
+        graph, world, attached["start"][common], attached["goal"][common], start, goal, stop, name
+    )
+
+
+def _shortest(
+    graph: RoadmapGraph,
+    world: World,
+    s: int,
+    g: int,
+    start: np.ndarray,
+    goal: np.ndarray,
+    stop: Stop,
+    name: str,
+) -> RawSolve:
+    """The path start, the shortest checked roadmap path from vertex s to vertex g, goal."""
+    if (why := stop.reason()) is not None:
+        return RawSolve(why, message=f"{name}: stopped before the graph search")
+    return RawSolve(Status.SOLVED, _states(graph, world, shortest(graph, s, g, name), start, goal))
+
+
+def _attach(
+    cand: dict[str, tuple[np.ndarray, np.ndarray]],
+    motion: dict[str, Callable[[int], bool]],
+    labels: np.ndarray,
+    stop: Stop,
+    name: str,
+) -> tuple[dict[str, dict[int, int]], dict[str, int], int] | RawSolve:
+    """Start and goal to their candidate vertices, nearest first and alternating, one
+    attachment per component (by `labels`), until a component holds both. Returns the
+    attachments (end -> component -> vertex), how many candidates each end tried, and the
+    common component (-1: none); a RawSolve when stopped."""
     attached: dict[str, dict[int, int]] = {"start": {}, "goal": {}}
     pos = {"start": 0, "goal": 0}
     common = -1
@@ -95,7 +162,7 @@ def query(
             if (why := stop.reason()) is not None:
                 return RawSolve(why, message=f"{name}: stopped while connecting the {end}")
             pos[end] = i + 1
-            v, c = int(idx[i]), int(roots[idx[i]])
+            v, c = int(idx[i]), int(labels[idx[i]])
             if c in attached[end]:
                 continue
             if dist[i] <= PRM_SAME_STATE or motion[end](v):
@@ -103,23 +170,7 @@ def query(
                 if c in attached[other]:
                     common = c
                     break
-    if common < 0 and (lazy := _lazy(graph, world, attached, stop, name)) is not None:
-        if isinstance(lazy, RawSolve):
-            return lazy
-        return RawSolve(Status.SOLVED, _states(graph, world, lazy, start, goal))
-    if common < 0:
-        ns, ng = len(attached["start"]), len(attached["goal"])
-        return RawSolve(
-            Status.INFEASIBLE,
-            message=(
-                f"{name}: start reaches {ns} component(s), goal {ng}, none shared "
-                f"(tried {pos['start']} + {pos['goal']} vertices within {params.max_conn_dist:g} steps)"
-            ),
-        )
-    if (why := stop.reason()) is not None:
-        return RawSolve(why, message=f"{name}: stopped before the graph search")
-    nodes = shortest(graph, attached["start"][common], attached["goal"][common], name)
-    return RawSolve(Status.SOLVED, _states(graph, world, nodes, start, goal))
+    return attached, pos, common
 
 
 def _states(
@@ -159,8 +210,11 @@ def _lazy(
     blocked = np.zeros(m, dtype=bool)
     for _ in range(PRM_LAZY_ROUNDS):
         usable = tried & ~blocked
-        csr = graph.edge_graph(usable)
-        labels = connected_components(csr, directed=False)[1]
+        if blocked.any():
+            csr = graph.edge_graph(usable)
+            labels = connected_components(csr, directed=False)[1]
+        else:  # the first round: the map's own
+            csr, labels = graph.lazy_graph()
         ends = [
             (s, g)
             for s in attached["start"].values()

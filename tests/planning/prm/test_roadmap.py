@@ -431,8 +431,13 @@ def test_a_query_checks_the_unknown_edges_of_its_path_itself(planar):
     assert not world.check_path_dense(first.path)  # the map's old path is blocked now
     rm.invalidate(np.zeros(n, dtype=bool), np.ones(m, dtype=bool))
     assert not rm.edge_valid().any()
+    singles = []  # start and goal attach by the components the unknown edges may join:
+    check = world.check_motion  # one attachment each, not every candidate (every vertex is
+    world.check_motion = lambda a, b: singles.append(1) or check(a, b)  # a component alone)
     r = rm.query(start, goal, None, Stop(5.0))
+    del world.check_motion
     assert r.status == Status.SOLVED, r.message
+    assert 2 <= len(singles) <= 4 < 2 * CLA.query_conn_numb, len(singles)
     assert_path_ok(world, r.path, start, goal)
     checked = int(rm.edge_valid().sum())
     assert 1 <= checked < m  # its own path's edges, not the map's
