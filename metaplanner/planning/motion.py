@@ -129,7 +129,7 @@ class MotionChecker:
         return _placed(poses, self._gshape_centre), self._gradius
 
     def shape_gaps(self, q: np.ndarray, volumes: np.ndarray) -> np.ndarray:
-        """(N, dof), (V, 19) -> (N,) per state, the smallest over robot shapes and volumes
+        """(N, dof), (V, VOL_ROW: collision/kernels.py) -> (N,) per state, the smallest over robot shapes and volumes
         of a lower bound of their distance: the largest of sphere to sphere, the robot's
         sphere to the volume's box and the volume's sphere to the robot's oriented box (a
         box is much tighter than the sphere for a flat shape: a door's panel). Compiled

@@ -26,6 +26,7 @@ def warm_up() -> None:
     and a movable base, among obstacles of every kind."""
     from metaplanner.model.scene import Obstacle, Scene
     from metaplanner.planning.cancel import Stop
+    from metaplanner.planning.collision.kernels import VOL_ROW
     from metaplanner.planning.motion import MotionChecker
     from metaplanner.planning.rrt import RRT, RrtParams
 
@@ -76,7 +77,7 @@ def warm_up() -> None:
     world.check_motions(q, q[::-1])
     world.check_path_dense(q)
     world.core.shape_poses(q[0])
-    world.shape_gaps(q, np.zeros((1, 19)))
+    world.shape_gaps(q, np.zeros((1, VOL_ROW)))
     for bi in (False, True):
         RRT(world, RrtParams(max_nodes=200), bi).solve(
             q[0], q[1], np.random.default_rng(0), Stop(0.05)
