@@ -252,22 +252,20 @@ def pad_rows(
     radius at any pad, and a state that close to an obstacle never proved free); meshes stay
     as they are. Two padded shapes that do not touch are more than the sum of their pads apart
     (the certified check, planning/certify.py)."""
-    for row in rows:
-        kind = SHAPE_KINDS[int(row[kind_col])]
-        if kind == "mesh":
-            continue
-        p = row[param_col : param_col + 3]
-        if kind == "box":
-            p += pad
-            half = p.copy()
-        elif kind == "cylinder":  # radius and half length: round rims overshoot 0.41 pad
-            p[:2] += pad
-            half = np.array([p[0], p[0], p[1]])
-        else:
-            p[0] += pad
-            half = np.full(3, p[0]) if kind == "sphere" else np.array([p[0], p[0], p[1] + p[0]])
-        row[boxc_col : boxc_col + 3] = 0.0
-        row[boxh_col : boxh_col + 3] = half
+    kind = rows[:, kind_col].astype(int)
+    p = rows[:, param_col : param_col + 3]  # (a view: grown in place)
+    box, cyl = kind == SHAPE_KINDS.index("box"), kind == SHAPE_KINDS.index("cylinder")
+    sphere, capsule = kind == SHAPE_KINDS.index("sphere"), kind == SHAPE_KINDS.index("capsule")
+    p[box] += pad
+    p[cyl, :2] += pad  # radius and half length: round rims overshoot 0.41 pad
+    p[sphere | capsule, 0] += pad
+    half = p.copy()
+    half[cyl] = p[cyl][:, [0, 0, 1]]
+    half[sphere] = p[sphere][:, [0, 0, 0]]
+    half[capsule] = np.column_stack([p[capsule, 0], p[capsule, 0], p[capsule, 1] + p[capsule, 0]])
+    convex = box | cyl | sphere | capsule  # meshes stay as they are
+    rows[convex, boxc_col : boxc_col + 3] = 0.0
+    rows[convex, boxh_col : boxh_col + 3] = half[convex]
 
 
 def obstacle_row(shape: Shape, matrix: np.ndarray, mesh_root: int) -> np.ndarray:

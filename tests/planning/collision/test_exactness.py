@@ -15,7 +15,7 @@ from metaplanner.adapters.fcl.world import CollisionWorld, fcl_geometry
 from metaplanner.model.geometry import PlacedShape, Pose, Shape
 from metaplanner.model.robot import BaseJoint, JointType, Part, Robot
 from metaplanner.model.scenario import builtin_names
-from metaplanner.model.scene import Obstacle, Scene
+from metaplanner.model.scene import Mutation, MutationOp, Obstacle, Scene
 from metaplanner.planning.collision.core import FREE, HIT, UNDECIDED
 
 
@@ -161,3 +161,31 @@ def test_a_rounded_obstacle_beside_a_dense_mesh_agrees_with_fcl(kind):
     assert not np.any((codes == FREE) & ~truth), "the core called a colliding state free"
     assert not np.any((codes == HIT) & truth), "the core called a free state colliding"
     assert 0.2 < truth.mean() < 0.8  # both occur
+
+
+def test_the_core_and_its_padded_copy_follow_each_move_of_an_obstacle():
+    """The core keeps each obstacle's table row until that obstacle changes (and a padded
+    copy takes its rows when it follows): after each move of the DFL door's pillar, there and
+    back, the core agrees with pairwise FCL at the new poses, and a state the padded copy
+    calls free is free."""
+    sc = app.scenario("dfl-door-narrow")
+    scene = sc.scene()
+    world = app.world_for(sc, scene)
+    pillar = next(o for o in scene.obstacles() if o.id == "pillar2")
+    home = pillar.pose
+    padded = world.core.padded(0.002)
+    rng = np.random.default_rng(5)
+    q = rng.uniform(sc.robot.lower, sc.robot.upper, (150, sc.robot.dof))
+    truths = []
+    for step in [*rng.uniform(-0.3, 0.3, (4, 3)), None]:
+        pos = home.position if step is None else tuple(np.add(home.position, step))
+        scene.apply([Mutation(MutationOp.MOVE, "pillar2", pose=Pose(tuple(pos), home.quaternion))])
+        ok = world.validity(q, stop_at_first=False)
+        truth = pairwise_fcl(world, scene, q)
+        assert np.array_equal(ok, truth)
+        padded.follow(world.core)
+        codes = np.array([padded.state(s)[0] for s in q])
+        assert not np.any((codes == FREE) & ~truth), "the padded copy kept a stale pose"
+        truths.append(truth)
+    assert len({t.tobytes() for t in truths}) >= 4  # the moves change what collides
+    assert np.array_equal(truths[-1], pairwise_fcl(world, sc.scene(), q))  # back home
